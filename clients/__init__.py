@@ -1,0 +1,1 @@
+"""enact clients package."""
