@@ -1,0 +1,93 @@
+"""The contract every online learner in `agent/` follows.
+
+Learners are pure: arrays in, arrays out, no I/O, no clocks, no threads. The agent service
+(`services/agent_service.py`) drives them from Zenoh messages; experiments drive them from a
+Gymnasium env in-process. Both call the same four methods in the same order:
+
+    action = learner.begin_episode(obs)
+    while episode runs:
+        action = learner.step(reward, next_obs, terminated, truncated)   # None once it ended
+    (or learner.abort_episode() when the robot vanished and no final observation will come)
+
+`learner.learning` switches learning on and off. With learning off the weights are frozen and
+the learner acts with its evaluation (test) policy, e.g. the thesis's large test-time beta.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+StateDict = dict[str, np.ndarray]
+
+
+@runtime_checkable
+class OnlineLearner(Protocol):
+    """A learner that acts and learns one transition at a time."""
+
+    learning: bool
+
+    def begin_episode(self, obs: np.ndarray) -> int:
+        """First observation of an episode; returns the first action."""
+        ...
+
+    def step(
+        self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool
+    ) -> int | None:
+        """Feedback for the last action and the next observation.
+
+        Returns the next action, or None when `terminated or truncated` (episode over).
+        """
+        ...
+
+    def abort_episode(self) -> None:
+        """The episode ended without a final observation (robot lost): drop pending state."""
+        ...
+
+    def state_dict(self) -> StateDict:
+        """All arrays needed to resume exactly: weights and learner state (e.g. adaptive rates, RNG)."""
+        ...
+
+    def load_state_dict(self, state: StateDict) -> None:
+        """Inverse of state_dict. Raises ValueError on missing keys or wrong shapes."""
+        ...
+
+    def hyperparameters(self) -> dict[str, Any]:
+        """JSON-serialisable hyper-parameters (the dataclass as a dict)."""
+        ...
+
+
+def check_state_dict(expected: StateDict, given: StateDict) -> None:
+    """Raise ValueError unless `given` has exactly the keys, shapes and dtypes of `expected`.
+
+    Every learner's load_state_dict calls this first, so that a checkpoint from another
+    configuration is refused with a clear message instead of corrupting the weights.
+    """
+    missing = sorted(set(expected) - set(given))
+    extra = sorted(set(given) - set(expected))
+    if missing or extra:
+        raise ValueError(f"state keys differ: missing {missing}, unexpected {extra}")
+    for key, ref in expected.items():
+        arr = np.asarray(given[key])
+        if key.endswith("rng_state"):  # serialised RNG state: its length varies
+            if arr.dtype != np.uint8 or arr.ndim != 1:
+                raise ValueError(f"state {key!r}: expected a 1-D uint8 array")
+            continue
+        if arr.shape != ref.shape:
+            raise ValueError(f"state {key!r}: shape {arr.shape}, expected {ref.shape}")
+        if arr.dtype != ref.dtype:
+            raise ValueError(f"state {key!r}: dtype {arr.dtype}, expected {ref.dtype}")
+
+
+def rng_state(rng: np.random.Generator) -> np.ndarray:
+    """A numpy Generator's state as a uint8 array, so it can live in safetensors."""
+    import json
+
+    return np.frombuffer(json.dumps(rng.bit_generator.state).encode(), dtype=np.uint8).copy()
+
+
+def load_rng_state(rng: np.random.Generator, state: np.ndarray) -> None:
+    import json
+
+    rng.bit_generator.state = json.loads(bytes(np.asarray(state, dtype=np.uint8)).decode())
