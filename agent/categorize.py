@@ -1,0 +1,171 @@
+"""Categorizing bricks with the RNNPB's parametric bias (thesis Sec. 5.3.3 and 5.4.2-5.4.4). Pure.
+
+A trial is a bi-modal series of T = 14 samples, one per movement of the motor sequence:
+`series[t] = (vision_t, proprio_t)`, shape (T, 2), both already scaled (sim/bricks.py).
+
+* Prototypes (Sec. 5.3.3): the visual prototype of a shape is the mean over all trials with that
+  shape (n = 20 of the 80), the proprioceptive prototype of a weight the mean over all trials with
+  that weight (n = 40). The prototype of a category stacks the two: (T, 2).
+* Classification (Sec. 5.4.2): a trial's PB, found by recognition, goes to the category whose
+  reference PB is nearest in Euclidean distance. References are the PBs learned for the
+  prototypes (Exp. 1), or the centroids (mean PB) of the recognised trials of each category (Exp. 2).
+* Baselines (Sec. 5.4.2): an MLP 28-14-1 and scikit-learn's SVC with default parameters, both
+  trained on the prototypes, as in the thesis. A trial's feature vector is its 14 visual values
+  followed by its 14 proprioceptive values (28). The single output of the thesis's 28-14-1 MLP
+  has to code eight classes: we give category k the target code -1 + 2k/7 (evenly spaced in
+  [-1, 1]) and decode an output to the nearest code.
+
+`BrickClassifier` (below, in agent/brick_classifier.py's place: this module) wraps a trained RNNPB
+and its reference PBs as an `OnlineLearner` for the services.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+SERIES_LENGTH = 14  # Sec. 5.3.1: 14 sensor values per modality
+N_MODALITIES = 2  # vision, proprioception
+
+
+def check_series(series, length: int = SERIES_LENGTH) -> np.ndarray:
+    """A trial as a (length, 2) float64 array, from (length, 2) or the wire's [[vision], [proprio]].
+
+    Raises ValueError for anything else: wrong shape, wrong length, non-numbers, NaN or inf.
+    """
+    try:
+        array = np.asarray(series, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"series must be numbers: {exc}") from None
+    if array.shape == (N_MODALITIES, length) and length != N_MODALITIES:
+        array = array.T  # [[14 vision], [14 proprio]] -> (14, 2)
+    if array.shape != (length, N_MODALITIES):
+        raise ValueError(
+            f"series must be [[{length} vision values], [{length} proprioception values]], got shape {list(array.shape)}"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError("series contains NaN or inf")
+    return array
+
+
+def stack_series(vision: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+    """(N, T) vision and (N, T) proprioception -> (N, T, 2) bi-modal series."""
+    vision, proprio = np.asarray(vision, dtype=np.float64), np.asarray(proprio, dtype=np.float64)
+    if vision.ndim != 2 or vision.shape != proprio.shape:
+        raise ValueError(f"vision {vision.shape} and proprio {proprio.shape} must both be (N, T)")
+    return np.stack([vision, proprio], axis=-1)
+
+
+def make_prototypes(
+    series: np.ndarray, shapes: Sequence[str], weights: Sequence[str]
+) -> dict[str, np.ndarray]:
+    """Sec. 5.3.3: the (T, 2) prototype of every category '<weight>-<shape>' found in the data.
+
+    Visual prototype = mean visual series of all trials of that shape (pooled over both weights);
+    proprioceptive prototype = mean proprioceptive series of all trials of that weight (pooled over
+    all shapes).
+    """
+    series = np.asarray(series, dtype=np.float64)
+    shapes, weights = np.asarray(shapes), np.asarray(weights)
+    if series.ndim != 3 or series.shape[2] != N_MODALITIES:
+        raise ValueError(f"series must be (N, T, 2), got {series.shape}")
+    if not len(series) == len(shapes) == len(weights):
+        raise ValueError("series, shapes and weights need one entry per trial")
+    visual = {s: series[shapes == s, :, 0].mean(axis=0) for s in np.unique(shapes)}
+    proprio = {w: series[weights == w, :, 1].mean(axis=0) for w in np.unique(weights)}
+    return {
+        f"{w}-{s}": np.stack([visual[s], proprio[w]], axis=-1)
+        for w in proprio
+        for s in visual
+    }
+
+
+def distances_to(pb: np.ndarray, references: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """Euclidean distance from one PB vector to every reference PB."""
+    pb = np.asarray(pb, dtype=np.float64)
+    if not references:
+        raise ValueError("no reference PBs to classify against")
+    return {label: float(np.linalg.norm(pb - np.asarray(ref, dtype=np.float64))) for label, ref in references.items()}
+
+
+def nearest_label(pb: np.ndarray, references: Mapping[str, np.ndarray]) -> tuple[str, dict[str, float]]:
+    """The label of the nearest reference PB (Sec. 5.4.2) and the distance to every reference."""
+    distances = distances_to(pb, references)
+    return min(distances, key=distances.get), distances
+
+
+def classify_nearest(pbs: np.ndarray, references: Mapping[str, np.ndarray]) -> list[str]:
+    """Nearest-reference label of each row of pbs (N, B)."""
+    labels = list(references)
+    refs = np.stack([np.asarray(references[k], dtype=np.float64) for k in labels])  # (K, B)
+    pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
+    d = np.linalg.norm(pbs[:, None, :] - refs[None, :, :], axis=-1)  # (N, K)
+    return [labels[k] for k in np.argmin(d, axis=1)]
+
+
+def centroids(pbs: np.ndarray, labels: Sequence[str]) -> dict[str, np.ndarray]:
+    """Mean PB of each label's trials (the a-posteriori cluster centres of Sec. 5.4.3, Fig. 5.14)."""
+    pbs, labels = np.asarray(pbs, dtype=np.float64), np.asarray(labels)
+    if len(pbs) != len(labels):
+        raise ValueError("one label per PB needed")
+    return {str(k): pbs[labels == k].mean(axis=0) for k in dict.fromkeys(labels.tolist())}
+
+
+def error_rate(predicted: Sequence[str], true: Sequence[str]) -> float:
+    predicted, true = np.asarray(predicted), np.asarray(true)
+    if predicted.shape != true.shape or predicted.size == 0:
+        raise ValueError("predicted and true labels must be non-empty and of equal length")
+    return float(np.mean(predicted != true))
+
+
+# --- Baselines (Sec. 5.4.2) ------------------------------------------------------------------------
+
+
+def baseline_features(series: np.ndarray) -> np.ndarray:
+    """(N, T, 2) -> (N, 2T): the visual values, then the proprioceptive ones (28 for T = 14)."""
+    series = np.asarray(series, dtype=np.float64)
+    if series.ndim != 3 or series.shape[2] != N_MODALITIES:
+        raise ValueError(f"series must be (N, T, 2), got {series.shape}")
+    return np.concatenate([series[:, :, 0], series[:, :, 1]], axis=1)
+
+
+def label_codes(labels: Sequence[str], classes: Sequence[str]) -> np.ndarray:
+    """Target of the single MLP output for each label: class k -> -1 + 2k / (K - 1)."""
+    classes = list(classes)
+    index = {c: k for k, c in enumerate(classes)}
+    unknown = sorted(set(labels) - set(index))
+    if unknown:
+        raise ValueError(f"labels {unknown} are not among the classes {classes}")
+    codes = np.linspace(-1.0, 1.0, len(classes))
+    return codes[[index[label] for label in labels]]
+
+
+def decode_codes(outputs: np.ndarray, classes: Sequence[str]) -> list[str]:
+    """Nearest class code of each MLP output."""
+    classes = list(classes)
+    codes = np.linspace(-1.0, 1.0, len(classes))
+    outputs = np.asarray(outputs, dtype=np.float64).reshape(-1)
+    return [classes[k] for k in np.argmin(np.abs(outputs[:, None] - codes[None, :]), axis=1)]
+
+
+def baseline_predictions(
+    train_series: np.ndarray,
+    train_labels: Sequence[str],
+    test_series: np.ndarray,
+    seed: int,
+) -> dict[str, list[str]]:
+    """Fit the thesis's two baselines on the training series; predict the test series.
+
+    mlp: 28-14-1 (scikit-learn MLPRegressor, tanh hidden units, L-BFGS, seeded), one output
+    coding the class (see module docstring). svc: sklearn.svm.SVC() with default parameters.
+    """
+    from sklearn.neural_network import MLPRegressor
+    from sklearn.svm import SVC
+
+    classes = sorted(set(train_labels))
+    x_train, x_test = baseline_features(train_series), baseline_features(test_series)
+    mlp = MLPRegressor(hidden_layer_sizes=(14,), activation="tanh", solver="lbfgs", max_iter=5000, random_state=seed)
+    mlp.fit(x_train, label_codes(train_labels, classes))
+    svc = SVC().fit(x_train, list(train_labels))
+    return {"mlp": decode_codes(mlp.predict(x_test), classes), "svc": [str(s) for s in svc.predict(x_test)]}
