@@ -1,0 +1,60 @@
+"""Recognition mode (Sec. 5.2.3): weights frozen, only the PB is updated (Eq. 5.1-5.2) with a
+constant rate gamma, until the PB is stable: `patience` consecutive iterations in which the summed
+absolute change of all PB values is below `tolerance` (Sec. 5.4.2: 20 iterations, 1e-5).
+
+One recognition *step* is one open-loop forward-backward pass over the observed sequence followed
+by one PB update. Sequences in a batch are recognised independently and in parallel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import RNNPBConfig
+from .network import ParamLayout, activation, backward, forward, pb_delta
+
+
+@dataclass
+class BatchRecognition:
+    rho: np.ndarray  # (S, B) final internal PB values
+    steps: np.ndarray  # (S,) iterations until stable (max_steps if it never settled)
+    converged: np.ndarray  # (S,) bool
+    history: np.ndarray  # (K + 1, S, B) PB values (squashed) after each iteration; constant once settled
+
+    @property
+    def pb(self) -> np.ndarray:
+        return activation(self.rho)
+
+
+def recognize_batch(
+    config: RNNPBConfig, params: np.ndarray, sequences: np.ndarray, rho_init: np.ndarray
+) -> BatchRecognition:
+    """params (P,), sequences (S, T, I) already validated, rho_init (S, B)."""
+    layout = ParamLayout(config.n_input, config.n_hidden, config.n_pb)
+    weights = params.reshape(1, -1)
+    inputs, targets = sequences[:, :-1], sequences[:, 1:]
+    n_seq = sequences.shape[0]
+    rho = np.array(rho_init, dtype=np.float64).reshape(n_seq, config.n_pb)
+    steps = np.zeros(n_seq, dtype=np.int64)
+    calm = np.zeros(n_seq, dtype=np.int64)  # consecutive iterations below tolerance
+    converged = np.zeros(n_seq, dtype=bool)
+    history = [activation(rho)]
+    active = np.arange(n_seq)
+    for _ in range(config.recognition_max_steps):
+        pb = activation(rho[active])[None]  # Eq. 5.2
+        fp = forward(layout, weights, inputs[active], pb)
+        _, grad_pb = backward(layout, weights, fp, targets[active], weights=False)
+        rho[active] += config.recognition_rate * pb_delta(grad_pb, pb)[0]  # Eq. 5.1, constant gamma
+        steps[active] += 1
+        new_pb = activation(rho)
+        change = np.abs(new_pb[active] - history[-1][active]).sum(axis=1)
+        history.append(new_pb)
+        calm[active] = np.where(change < config.recognition_tolerance, calm[active] + 1, 0)
+        settled = calm[active] >= config.recognition_patience
+        converged[active[settled]] = True
+        active = active[~settled]
+        if active.size == 0:
+            break
+    return BatchRecognition(rho, steps, converged, np.stack(history))
