@@ -1,0 +1,327 @@
+"""The agent service: one online learner per task, driven by a robot's Zenoh streams.
+
+Reads   enact/v1/robots/*/sensors/*      sensor frames (validated against the task kind's streams)
+        enact/v1/robots/*/events         episode_start / step (reward, terminated, truncated) / episode_end
+        enact/v1/alive/robots/*          liveliness: a robot that vanishes mid-episode truncates it
+Writes  enact/v1/robots/<robot>/motor    one command per observation step
+        enact/v1/alive/agents/<agent>    its own liveliness token
+Serves  enact/v1/agents/<agent>/rpc/<method>   tasks.create|list|get|stop|resume|delete|restore,
+        checkpoints.create|list, classify, status  (JSON in, {"ok", "result"|"status","error"} out)
+
+All work happens on one worker thread fed by the Zenoh callbacks, so learners need no locks and a
+checkpoint always sees a consistent learner.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from typing import Any, Callable
+
+import zenoh
+
+from services import protocol as wire
+from services.bus import DropCounter, Inbox, query_body
+from services.checkpoints import CheckpointError, CheckpointStore
+from services.protocol import Rejected, RpcError
+from services.settings import Settings
+from services.task_runtime import Task
+from services.tasks import KIND_NAMES, NotLanded, UnknownKind, get_kind
+
+log = logging.getLogger("enact.agent")
+
+
+class AgentService:
+    def __init__(self, settings: Settings, session: zenoh.Session) -> None:
+        self.settings = settings
+        self.session = session
+        self.agent_id = settings.agent_id
+        self.store = CheckpointStore(settings.checkpoint_dir)
+        self.drops = DropCounter("agent")
+        self.tasks: dict[str, Task] = {}
+        self.by_robot: dict[str, Task] = {}
+        self.alive_robots: set[str] = set()
+        self.inbox = Inbox()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._seq = wire.Sequencer()
+        self._running = False
+        self._last_autosave = time.monotonic()
+        self._methods: dict[str, Callable[[dict[str, Any]], Any]] = {
+            "tasks.create": self._create, "tasks.list": self._list, "tasks.get": self._get,
+            "tasks.stop": self._stop, "tasks.resume": self._resume, "tasks.delete": self._delete,
+            "tasks.restore": self._restore, "checkpoints.create": self._checkpoint,
+            "checkpoints.list": self._checkpoints, "classify": self._classify, "status": self._status,
+        }
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def start(self) -> "AgentService":
+        s = self.session
+        self._declared = [
+            s.declare_subscriber(wire.ALL_SENSORS, self.inbox.sample_handler("sensor")),
+            s.declare_subscriber(wire.ALL_EVENTS, self.inbox.sample_handler("event")),
+            s.liveliness().declare_subscriber(wire.ALIVE_ROBOTS, self.inbox.sample_handler("alive"), history=True),
+            s.declare_queryable(wire.agent_rpc_key(self.agent_id, "*"), self.inbox.query_handler("rpc")),
+        ]
+        self._token = s.liveliness().declare_token(wire.agent_token_key(self.agent_id))
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name=f"agent-{self.agent_id}", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, checkpoint: bool = True) -> list[dict[str, Any]]:
+        """Stop the worker; with `checkpoint`, write one checkpoint per task first. Returns them."""
+        done = threading.Event()
+        written: list[dict[str, Any]] = []
+
+        def finish() -> None:
+            if checkpoint:
+                for task in list(self.tasks.values()):
+                    try:
+                        written.append(self._write_checkpoint(task))
+                    except OSError as exc:
+                        log.error("checkpoint of task %s failed: %s", task.id, exc)
+            self._running = False
+            done.set()
+
+        if self._running:
+            self.inbox.put(("call", "", finish, None))
+            done.wait(timeout=30)
+        for item in self._declared:
+            item.undeclare()
+        self._token.undeclare()
+        for pub in self._publishers.values():
+            pub.undeclare()
+        return written
+
+    def call(self, method: str, body: dict[str, Any] | None = None, timeout: float = 30.0) -> Any:
+        """Run an RPC method on the worker thread from in-process code (the CLI's `up`)."""
+        box: dict[str, Any] = {}
+        done = threading.Event()
+
+        def run() -> None:
+            try:
+                box["result"] = self._dispatch(method, body or {})
+            except RpcError as exc:
+                box["error"] = exc
+            done.set()
+
+        self.inbox.put(("call", "", run, None))
+        if not done.wait(timeout):
+            raise RpcError(504, f"agent did not answer {method} within {timeout} s")
+        if "error" in box:
+            raise box["error"]
+        return box["result"]
+
+    # --- worker ----------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        handlers = {"sensor": self._on_sensor, "event": self._on_event, "alive": self._on_alive,
+                    "rpc": self._on_rpc, "call": lambda key, fn, kind: fn()}
+        while self._running:
+            item = self.inbox.get(timeout=0.5)
+            if item is not None:
+                tag, key, payload, kind = item
+                try:
+                    handlers[tag](key, payload, kind)
+                except Exception:  # a bug must not take the service down; it is logged loudly
+                    log.exception("agent: unexpected error handling %s on %s", tag, key)
+            if self.settings.autosave_seconds > 0 and time.monotonic() - self._last_autosave > self.settings.autosave_seconds:
+                self._last_autosave = time.monotonic()
+                for task in list(self.tasks.values()):
+                    self._write_checkpoint(task, reason="autosave")
+
+    def _robot_of(self, key: str) -> str:
+        parts = key.split("/")  # enact/v1/robots/<robot>/...
+        return parts[3] if len(parts) > 3 else ""
+
+    def _on_sensor(self, key: str, payload: bytes, _kind: Any) -> None:
+        robot, stream = self._robot_of(key), wire.last_chunk(key)
+        task = self.by_robot.get(robot)
+        if task is None:
+            return self.drops.drop("unknown_robot", robot, f"no task on agent {self.agent_id} for this robot")
+        try:
+            sample = wire.decode_sensor(payload, robot=robot, stream=stream, max_bytes=self.settings.max_payload_bytes)
+            spec = task.kind.stream(stream)
+            if spec is None:
+                raise Rejected("unknown_stream", f"{task.kind.name} tasks read {[s.name for s in task.kind.streams]}")
+            problem = spec.problem(sample.array)
+            if problem is not None:
+                raise Rejected(*problem)
+        except Rejected as exc:
+            return self._drop(task, exc)
+        self._advance(task, task.offer_sensor(sample))
+
+    def _on_event(self, key: str, payload: bytes, _kind: Any) -> None:
+        robot = self._robot_of(key)
+        task = self.by_robot.get(robot)
+        if task is None:
+            return self.drops.drop("unknown_robot", robot, f"no task on agent {self.agent_id} for this robot")
+        try:
+            event = wire.decode_event(payload, robot=robot, max_bytes=self.settings.max_payload_bytes)
+        except Rejected as exc:
+            return self._drop(task, exc)
+        self._advance(task, task.offer_event(event))
+
+    def _drop(self, task: Task, exc: Rejected) -> None:
+        self.drops.drop(exc.reason, task.robot_id, exc.detail)
+
+    def _advance(self, task: Task, motor: dict[str, Any] | None) -> None:
+        if motor is None:
+            return
+        pub = self._publishers.get(task.robot_id)
+        if pub is not None:
+            pub.put(wire.encode_motor(task.robot_id, seq=self._seq(), task=task.id, **motor))
+
+    def _on_alive(self, key: str, _payload: bytes, kind: Any) -> None:
+        robot = wire.last_chunk(key)
+        if kind == zenoh.SampleKind.DELETE:
+            self.alive_robots.discard(robot)
+            task = self.by_robot.get(robot)
+            if task is not None:
+                task.robot_lost()
+        else:
+            self.alive_robots.add(robot)
+
+    def _on_rpc(self, key: str, query: zenoh.Query, _kind: Any) -> None:
+        method = wire.last_chunk(key)
+        reply_key = wire.agent_rpc_key(self.agent_id, method if "*" not in method else "any")
+        try:
+            if method not in self._methods:
+                raise RpcError(404, f"unknown method {method!r}")
+            payload = wire.rpc_reply(self._dispatch(method, query_body(query)))
+        except RpcError as exc:
+            payload = wire.rpc_reply(error=exc)
+        try:
+            query.reply(reply_key, payload)
+        finally:
+            query.drop()
+
+    def _dispatch(self, method: str, body: dict[str, Any]) -> Any:
+        try:
+            return self._methods[method](body)
+        except RpcError:
+            raise
+        except (ValueError, TypeError, KeyError) as exc:
+            raise RpcError(422, str(exc)) from None
+        except (CheckpointError, FileNotFoundError) as exc:
+            raise RpcError(404 if isinstance(exc, FileNotFoundError) else 409, str(exc)) from None
+
+    # --- RPC methods -----------------------------------------------------------------------
+
+    def _task(self, body: dict[str, Any]) -> Task:
+        task_id = body.get("task_id")
+        if task_id not in self.tasks:
+            raise RpcError(404, f"no task {task_id!r} on agent {self.agent_id}")
+        return self.tasks[task_id]
+
+    def _create(self, body: dict[str, Any]) -> dict[str, Any]:
+        name, robot = body.get("kind"), body.get("robot_id")
+        if name not in KIND_NAMES:
+            raise RpcError(422, f"unknown task kind {name!r}; known kinds: {list(KIND_NAMES)}")
+        if not wire.valid_id(robot):
+            raise RpcError(422, "robot_id must be 1-64 characters of letters, digits, '-', '_' or '.'")
+        if robot in self.by_robot:
+            raise RpcError(409, f"robot {robot!r} already runs task {self.by_robot[robot].id}")
+        try:
+            kind = get_kind(name)
+        except NotLanded as exc:
+            raise RpcError(501, str(exc)) from None
+        params = kind.check_params(body.get("params") or {})
+        seed = body.get("seed", 0)
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise RpcError(422, "seed must be an integer")
+        task_id = body.get("task_id") or f"{name[:4]}-{uuid.uuid4().hex[:8]}"
+        if not wire.valid_id(task_id) or task_id in self.tasks:
+            raise RpcError(409, f"task id {task_id!r} is invalid or taken")
+        task = Task(task_id, kind, robot, params, seed, kind.make_learner(params, seed))
+        if body.get("checkpoint_id"):
+            self._load_checkpoint(task, body["checkpoint_id"])
+        elif body.get("resume") == "latest":
+            found = self.store.latest(kind=name, robot_id=robot)
+            if found is not None:
+                self._load_checkpoint(task, found["id"])
+        self.tasks[task_id] = task
+        self.by_robot[robot] = task
+        self._publishers[robot] = self.session.declare_publisher(wire.motor_key(robot))
+        log.info("task %s (%s) created for robot %s", task_id, name, robot)
+        return task.status(self.drops.for_robot(robot), robot in self.alive_robots)
+
+    def _list(self, _body: dict[str, Any]) -> list[dict[str, Any]]:
+        return [t.status(self.drops.for_robot(t.robot_id), t.robot_id in self.alive_robots) for t in self.tasks.values()]
+
+    def _get(self, body: dict[str, Any]) -> dict[str, Any]:
+        task = self._task(body)
+        return task.status(self.drops.for_robot(task.robot_id), task.robot_id in self.alive_robots)
+
+    def _stop(self, body: dict[str, Any]) -> dict[str, Any]:
+        self._task(body).learner.learning = False
+        return self._get(body)
+
+    def _resume(self, body: dict[str, Any]) -> dict[str, Any]:
+        self._task(body).learner.learning = True
+        return self._get(body)
+
+    def _delete(self, body: dict[str, Any]) -> dict[str, Any]:
+        task = self._task(body)
+        status = self._get(body)
+        del self.tasks[task.id]
+        self.by_robot.pop(task.robot_id, None)
+        pub = self._publishers.pop(task.robot_id, None)
+        if pub is not None:
+            pub.undeclare()
+        return status
+
+    def _write_checkpoint(self, task: Task, reason: str = "request") -> dict[str, Any]:
+        meta = {"kind": task.kind.name, "robot_id": task.robot_id, "params": task.params, "seed": task.seed,
+                "step": task.steps, "episodes": task.episodes, "metrics": task.metrics(),
+                "hyperparameters": task.learner.hyperparameters(), "learning": task.learner.learning,
+                "reason": reason, "agent_id": self.agent_id}
+        return self.store.save(task.id, task.learner.state_dict(), meta)
+
+    def _checkpoint(self, body: dict[str, Any]) -> dict[str, Any]:
+        try:
+            return self._write_checkpoint(self._task(body))
+        except OSError as exc:
+            raise RpcError(507, f"could not write the checkpoint: {exc}") from None
+
+    def _checkpoints(self, _body: dict[str, Any]) -> list[dict[str, Any]]:
+        return self.store.list()
+
+    def _load_checkpoint(self, task: Task, checkpoint_id: str) -> dict[str, Any]:
+        record, arrays = self.store.load(checkpoint_id)
+        if record.get("kind") != task.kind.name:
+            raise RpcError(409, f"checkpoint {checkpoint_id!r} is a {record.get('kind')} checkpoint, "
+                                f"task {task.id} is {task.kind.name}")
+        try:
+            task.learner.load_state_dict(arrays)
+        except ValueError as exc:
+            raise RpcError(409, f"checkpoint {checkpoint_id!r} does not fit this task: {exc}") from None
+        task.restored_from(record)
+        return record
+
+    def _restore(self, body: dict[str, Any]) -> dict[str, Any]:
+        task = self._task(body)
+        if not isinstance(body.get("checkpoint_id"), str):
+            raise RpcError(422, "checkpoint_id (a string) is required")
+        self._load_checkpoint(task, body["checkpoint_id"])
+        return self._get(body)
+
+    def _classify(self, body: dict[str, Any]) -> dict[str, Any]:
+        candidates = [t for t in self.tasks.values() if t.kind.classify is not None]
+        if body.get("robot_id") is not None:
+            candidates = [t for t in candidates if t.robot_id == body["robot_id"]]
+            if not candidates:
+                raise RpcError(404, f"no categorization task for robot {body['robot_id']!r} on this agent")
+        if body.get("task_id") is not None:
+            candidates = [t for t in candidates if t.id == body["task_id"]]
+        if not candidates:
+            raise RpcError(409, "no categorization task runs on this agent; create one with POST /tasks")
+        task = candidates[0]
+        return {"task_id": task.id, **task.kind.classify(task.learner, body)}
+
+    def _status(self, _body: dict[str, Any]) -> dict[str, Any]:
+        return {"agent_id": self.agent_id, "tasks": self._list({}), "drops": self.drops.as_list(),
+                "alive_robots": sorted(self.alive_robots)}

@@ -1,0 +1,12 @@
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from services.api.deps import Control
+
+router = APIRouter(tags=["robots"])
+
+
+@router.get("/robots", summary="Live robots, from their liveliness tokens")
+def list_robots(control: Control) -> list[dict]:
+    return control.robots_detail()

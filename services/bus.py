@@ -1,0 +1,146 @@
+"""Zenoh plumbing shared by the services: sessions, the callback->queue hand-off, RPC calls, drop counts.
+
+Zenoh callbacks run on Zenoh's own threads and must neither block nor call Zenoh, so every
+callback here only copies the payload into a queue; one worker thread per service does the work.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import socket
+import threading
+from collections import Counter
+from typing import Any, Callable, Iterable
+
+import zenoh
+
+from services.protocol import RpcError, last_chunk
+from services.settings import Settings
+
+log = logging.getLogger("enact.bus")
+
+
+def zenoh_config(
+    mode: str = "peer", listen: Iterable[str] = (), connect: Iterable[str] = ()
+) -> zenoh.Config:
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    # Deployments name their peers or router explicitly; multicast scouting is off everywhere.
+    config.insert_json5("scouting/multicast/enabled", "false")
+    listen, connect = list(listen), list(connect)
+    if listen or mode != "client":
+        config.insert_json5("listen/endpoints", json.dumps(listen or ["tcp/127.0.0.1:0"]))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+    return config
+
+
+def open_session(settings: Settings, listen: Iterable[str] | None = None,
+                 connect: Iterable[str] | None = None) -> zenoh.Session:
+    listen = settings.zenoh_listen if listen is None else list(listen)
+    connect = settings.zenoh_connect if connect is None else list(connect)
+    return zenoh.open(zenoh_config(settings.zenoh_mode, listen, connect))
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class Inbox:
+    """A queue fed by Zenoh callbacks and drained by the service's worker thread."""
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+
+    def sample_handler(self, tag: str) -> Callable[[zenoh.Sample], None]:
+        put = self._queue.put
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put((tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind))
+
+        return on_sample
+
+    def query_handler(self, tag: str) -> Callable[[zenoh.Query], None]:
+        put = self._queue.put
+
+        def on_query(query: zenoh.Query) -> None:
+            put((tag, str(query.key_expr), query, None))
+
+        return on_query
+
+    def put(self, item: tuple) -> None:
+        self._queue.put(item)
+
+    def get(self, timeout: float | None = None) -> tuple | None:
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+def query_body(query: zenoh.Query) -> dict[str, Any]:
+    """The JSON object a control-plane query carries; RpcError(422) if it is not one."""
+    raw = query.payload.to_bytes() if query.payload is not None else b"{}"
+    try:
+        body = json.loads(raw or b"{}")
+    except ValueError:
+        raise RpcError(422, "request body is not JSON") from None
+    if not isinstance(body, dict):
+        raise RpcError(422, "request body must be a JSON object")
+    return body
+
+
+def rpc_call(session: zenoh.Session, key: str, body: dict[str, Any] | None = None,
+             timeout: float = 5.0) -> list[tuple[str, dict[str, Any]]]:
+    """Query `key` (may contain wildcards); returns (replier key, decoded reply) for each reply."""
+    payload = json.dumps(body or {}).encode()
+    replies = []
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            replies.append((str(reply.ok.key_expr), json.loads(reply.ok.payload.to_bytes())))
+        except ValueError:
+            log.warning("undecodable RPC reply on %s", key)
+    return replies
+
+
+def rpc_one(session: zenoh.Session, key: str, body: dict[str, Any] | None = None,
+            timeout: float = 5.0) -> Any:
+    """Call one service; returns its result or raises RpcError with its status."""
+    replies = rpc_call(session, key, body, timeout)
+    if not replies:
+        raise RpcError(503, f"no reply from {last_chunk(key, -3)} within {timeout:g} s")
+    _, reply = replies[0]
+    if not reply.get("ok"):
+        raise RpcError(int(reply.get("status", 500)), str(reply.get("error", "unknown error")))
+    return reply.get("result")
+
+
+class DropCounter:
+    """Counts rejected messages per (reason, robot) and logs the first of each pair only."""
+
+    def __init__(self, service: str) -> None:
+        self.service = service
+        self.counts: Counter[tuple[str, str]] = Counter()
+        self._lock = threading.Lock()
+
+    def drop(self, reason: str, robot: str, detail: str) -> None:
+        with self._lock:
+            self.counts[(reason, robot)] += 1
+            first = self.counts[(reason, robot)] == 1
+        if first:
+            log.warning("%s dropped a message from robot %r: %s (%s); further drops for this "
+                        "reason and robot are only counted", self.service, robot, reason, detail)
+
+    def as_list(self) -> list[dict[str, Any]]:
+        with self._lock:
+            return [{"reason": r, "robot": robot, "count": n} for (r, robot), n in sorted(self.counts.items())]
+
+    def for_robot(self, robot: str) -> dict[str, int]:
+        with self._lock:
+            return {r: n for (r, rb), n in self.counts.items() if rb == robot}

@@ -1,0 +1,138 @@
+"""`enact`: run the services, the benchmarks and the experiments."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from services.experiments import CommandGroups, register_all
+from services.settings import Settings
+
+app = typer.Typer(help="enact: action-driven perception as an embodied-agent service.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks (figures go to docs/results.md).", no_args_is_help=True)
+experiment_app = typer.Typer(help="Reproduce the thesis's experiments.", no_args_is_help=True)
+dataset_app = typer.Typer(help="Record data sets.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+app.add_typer(experiment_app, name="experiment")
+app.add_typer(dataset_app, name="dataset")
+register_all(CommandGroups(experiment=experiment_app, dataset=dataset_app))
+
+Connect = Annotated[Optional[list[str]], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable); default ENACT_ZENOH_CONNECT")]
+Listen = Annotated[Optional[list[str]], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable); default ENACT_ZENOH_LISTEN")]
+Mode = Annotated[Optional[str], typer.Option("--mode", help="Zenoh mode: peer, client or router; default ENACT_ZENOH_MODE")]
+CheckpointDir = Annotated[Optional[Path], typer.Option("--checkpoint-dir", help="default ENACT_CHECKPOINT_DIR")]
+
+
+def _settings(**overrides: object) -> Settings:
+    settings = Settings().with_overrides(**overrides)
+    logging.basicConfig(level=settings.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return settings
+
+
+def _wait_for_signal() -> None:
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    while not stop.wait(0.5):
+        pass
+
+
+@app.command()
+def up(
+    host: Annotated[Optional[str], typer.Option(help="API host; default ENACT_API_HOST or 127.0.0.1")] = None,
+    port: Annotated[Optional[int], typer.Option(help="API port; default ENACT_API_PORT or 8000")] = None,
+    task: Annotated[Optional[str], typer.Option(help="Task kind started at boot; 'none' for none")] = None,
+    robot_id: Annotated[Optional[str], typer.Option(help="Robot id of the default task")] = None,
+    scenario: Annotated[str, typer.Option(help="Docking scenario of the default task")] = "simple",
+    fresh: Annotated[bool, typer.Option(help="Do not resume the default task from its latest checkpoint")] = False,
+    checkpoint_dir: CheckpointDir = None,
+    connect: Connect = None,
+) -> None:
+    """All services in one process (what `make run` starts); Ctrl-C checkpoints and stops."""
+    from services.console import run_embedded
+
+    settings = _settings(api_host=host, api_port=port, default_task=task, robot_id=robot_id,
+                         checkpoint_dir=checkpoint_dir, zenoh_connect=connect)
+    run_embedded(settings, scenario=scenario, fresh=fresh)
+
+
+@app.command()
+def sim(
+    sim_id: Annotated[Optional[str], typer.Option(help="default ENACT_SIM_ID")] = None,
+    sim_mode: Annotated[Optional[str], typer.Option(help="lockstep or realtime; default ENACT_SIM_MODE")] = None,
+    connect: Connect = None, listen: Listen = None, mode: Mode = None,
+) -> None:
+    """The simulator service alone."""
+    from services.bus import open_session
+    from services.sim_service import SimService
+
+    settings = _settings(sim_id=sim_id, sim_mode=sim_mode, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode)
+    session = open_session(settings)
+    service = SimService(settings, session).start()
+    typer.echo(f"simulator {settings.sim_id} up ({settings.sim_mode}); Ctrl-C to stop")
+    _wait_for_signal()
+    service.stop()
+    session.close()
+
+
+@app.command()
+def agent(
+    agent_id: Annotated[Optional[str], typer.Option(help="default ENACT_AGENT_ID")] = None,
+    checkpoint_dir: CheckpointDir = None,
+    connect: Connect = None, listen: Listen = None, mode: Mode = None,
+) -> None:
+    """The agent service alone; Ctrl-C checkpoints every task and stops."""
+    from services.agent_service import AgentService
+    from services.bus import open_session
+
+    settings = _settings(agent_id=agent_id, checkpoint_dir=checkpoint_dir, zenoh_connect=connect,
+                         zenoh_listen=listen, zenoh_mode=mode)
+    session = open_session(settings)
+    service = AgentService(settings, session).start()
+    typer.echo(f"agent {settings.agent_id} up; checkpoints in {settings.checkpoint_dir}; Ctrl-C to stop")
+    _wait_for_signal()
+    for record in service.stop(checkpoint=True):
+        typer.echo(f"checkpoint {record['id']}")
+    session.close()
+
+
+@app.command()
+def api(
+    host: Annotated[Optional[str], typer.Option(help="default ENACT_API_HOST")] = None,
+    port: Annotated[Optional[int], typer.Option(help="default ENACT_API_PORT")] = None,
+    connect: Connect = None, listen: Listen = None, mode: Mode = None,
+) -> None:
+    """The control plane alone (OpenAPI at /docs)."""
+    import uvicorn
+
+    from services.api.app import create_app
+
+    settings = _settings(api_host=host, api_port=port, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode)
+    uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, log_level="info")
+
+
+@bench_app.command("runtime")
+def bench_runtime(
+    rounds: Annotated[int, typer.Option(help="Round trips for the latency figure")] = 2000,
+    seconds: Annotated[float, typer.Option(help="Duration of each throughput run")] = 5.0,
+    robots: Annotated[str, typer.Option(help="Robot counts for the throughput runs")] = "1,8,32",
+    out: Annotated[Path, typer.Option(help="Where the JSON goes")] = Path("results/bench-runtime.json"),
+) -> None:
+    """Sensor->motor round trip through the agent service across two processes, and steps/s."""
+    from services.bench import run_runtime_bench
+
+    counts = [int(n) for n in robots.split(",") if n.strip()]
+    run_runtime_bench(rounds=rounds, seconds=seconds, robot_counts=counts, out=out)
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

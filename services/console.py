@@ -1,0 +1,66 @@
+"""`enact up`: the embedded stack with the default task and a live progress view in the terminal."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import httpx
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from services.settings import Settings
+from services.stack import Stack, port_is_free
+
+
+def _table(tasks: list[dict], started: float) -> Table:
+    table = Table(title=f"enact — up {time.monotonic() - started:,.0f} s — Ctrl-C checkpoints and stops")
+    for column in ("task", "kind", "robot", "state", "steps", "episodes", "successes", "recent success"):
+        table.add_column(column, justify="right" if column in ("steps", "episodes", "successes") else "left")
+    for t in tasks:
+        rate = t.get("recent_success_rate")
+        table.add_row(t["id"], t["kind"], t["robot_id"], t["state"], f"{t['steps']:,}", f"{t['episodes']:,}",
+                      f"{t['successes']:,}", "-" if rate is None else f"{rate:.0%} of {t['recent_episodes']}")
+    return table
+
+
+def run_embedded(settings: Settings, scenario: str = "simple", fresh: bool = False) -> None:
+    console = Console()
+    if not port_is_free(settings.api_host, settings.api_port):
+        console.print(f"[red]port {settings.api_port} on {settings.api_host} is in use; "
+                      f"set ENACT_API_PORT or --port[/red]")
+        raise SystemExit(2)
+    stack = Stack(settings).start()
+    console.print(f"API on {stack.base_url} (OpenAPI at {stack.base_url}/docs); "
+                  f"checkpoints in {settings.checkpoint_dir.resolve()}")
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    client = httpx.Client(base_url=stack.base_url, timeout=30)
+    try:
+        if settings.default_task and settings.default_task != "none":
+            body = {"kind": settings.default_task, "robot_id": settings.robot_id,
+                    "params": {"scenario": scenario} if settings.default_task == "docking" else {}}
+            if not fresh:
+                body["resume"] = "latest"
+            response = client.post("/tasks", json=body)
+            if response.status_code != 201:
+                console.print(f"[red]default task not started: {response.status_code} {response.text}[/red]")
+            else:
+                task = response.json()
+                resumed = f", resumed from {task['restored_from']}" if task.get("restored_from") else ""
+                console.print(f"started {task['kind']} task {task['id']} on robot {task['robot_id']}{resumed}")
+        started = time.monotonic()
+        with Live(_table([], started), console=console, refresh_per_second=2) as live:
+            while not stop.wait(0.5):
+                try:
+                    live.update(_table(client.get("/tasks").json(), started))
+                except (httpx.HTTPError, ValueError):
+                    pass  # the view is best effort; the services keep running
+    finally:
+        client.close()
+        console.print("stopping: writing checkpoints ...")
+        for record in stack.close(checkpoint=True):
+            console.print(f"checkpoint {record['id']} (step {record['step']})")

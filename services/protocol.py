@@ -1,0 +1,370 @@
+"""The enact wire protocol, version 1 (documented for other languages in docs/protocol.md).
+
+Every message is one Zenoh sample whose payload is a *frame*:
+
+    <JSON header, UTF-8, one line> [ b"\\n" <binary body> ]
+
+The header always carries `schema` (1), `seq` (per-publisher counter), `stamp` (UNIX seconds) and
+`robot`. Sensor frames describe their array with `dtype`, `shape` and `encoding`: `raw` (body is
+the C-order little-endian array), `png`/`jpeg` (body is the encoded image) or `json` (no body,
+the array is in `values`). Motor and event frames are header-only.
+
+Decoding never raises anything but `Rejected`, whose `reason` is one of `REASONS`; services count
+rejections per reason and robot and never pass a rejected message on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+SCHEMA = 1
+PREFIX = "enact/v1"
+
+REASONS = (
+    "oversized",
+    "bad_json",
+    "bad_header",
+    "bad_version",
+    "unknown_robot",
+    "unknown_stream",
+    "bad_encoding",
+    "bad_dtype",
+    "bad_shape",
+    "non_finite",
+    "bad_command",
+)
+DTYPES = ("uint8", "int32", "int64", "float32", "float64")
+ENCODINGS = ("raw", "png", "jpeg", "json")
+EVENT_TYPES = ("episode_start", "step", "episode_end")
+
+
+# --- key space -------------------------------------------------------------------------------
+
+
+def sensor_key(robot: str, stream: str) -> str:
+    return f"{PREFIX}/robots/{robot}/sensors/{stream}"
+
+
+def motor_key(robot: str) -> str:
+    return f"{PREFIX}/robots/{robot}/motor"
+
+
+def events_key(robot: str) -> str:
+    return f"{PREFIX}/robots/{robot}/events"
+
+
+def robot_token_key(robot: str) -> str:
+    return f"{PREFIX}/alive/robots/{robot}"
+
+
+def agent_token_key(agent: str) -> str:
+    return f"{PREFIX}/alive/agents/{agent}"
+
+
+def sim_token_key(sim: str) -> str:
+    return f"{PREFIX}/alive/sims/{sim}"
+
+
+def agent_rpc_key(agent: str, method: str) -> str:
+    return f"{PREFIX}/agents/{agent}/rpc/{method}"
+
+
+def sim_rpc_key(sim: str, method: str) -> str:
+    return f"{PREFIX}/sims/{sim}/rpc/{method}"
+
+
+ALL_SENSORS = f"{PREFIX}/robots/*/sensors/*"
+ALL_EVENTS = f"{PREFIX}/robots/*/events"
+ALL_MOTOR = f"{PREFIX}/robots/*/motor"
+ALIVE_ROBOTS = f"{PREFIX}/alive/robots/*"
+ALIVE_AGENTS = f"{PREFIX}/alive/agents/*"
+ALIVE_SIMS = f"{PREFIX}/alive/sims/*"
+
+
+def valid_id(name: str) -> bool:
+    """Robot, agent and task ids are one key chunk: no '/', no wildcards, no '$', 1-64 chars."""
+    return (
+        isinstance(name, str)
+        and 0 < len(name) <= 64
+        and all(ch.isalnum() or ch in "-_." for ch in name)
+    )
+
+
+def last_chunk(key: str, index: int = -1) -> str:
+    return str(key).split("/")[index]
+
+
+# --- errors ----------------------------------------------------------------------------------
+
+
+class Rejected(Exception):
+    """A message that must be dropped. `reason` is one of REASONS."""
+
+    def __init__(self, reason: str, detail: str):
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+# --- frames ----------------------------------------------------------------------------------
+
+
+@dataclass
+class Sequencer:
+    """Per-publisher sequence numbers."""
+
+    next_seq: int = 0
+
+    def __call__(self) -> int:
+        self.next_seq += 1
+        return self.next_seq
+
+
+def _frame(header: dict[str, Any], body: bytes = b"") -> bytes:
+    line = json.dumps(header, separators=(",", ":"), allow_nan=False).encode()
+    return line + b"\n" + body if body else line
+
+
+def split_frame(payload: bytes, max_bytes: int) -> tuple[dict[str, Any], bytes]:
+    """Parse the header line and check the common fields. Raises Rejected."""
+    if len(payload) > max_bytes:
+        raise Rejected("oversized", f"{len(payload)} bytes > limit {max_bytes}")
+    line, _, body = payload.partition(b"\n")
+    try:
+        header = json.loads(line, parse_constant=_refuse_constant)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise Rejected("bad_json", f"header is not JSON: {exc}") from None
+    if not isinstance(header, dict):
+        raise Rejected("bad_json", "header is not a JSON object")
+    if header.get("schema") != SCHEMA:
+        raise Rejected("bad_version", f"schema {header.get('schema')!r}, this service speaks {SCHEMA}")
+    for name, kind in (("seq", int), ("stamp", (int, float)), ("robot", str)):
+        if not isinstance(header.get(name), kind) or isinstance(header.get(name), bool):
+            raise Rejected("bad_header", f"field {name!r} missing or not {getattr(kind, '__name__', 'number')}")
+    return header, body
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def _int_field(header: dict[str, Any], name: str) -> int:
+    value = header.get(name)
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise Rejected("bad_header", f"field {name!r} missing or not a non-negative integer")
+    return value
+
+
+# sensors
+
+
+@dataclass
+class SensorSample:
+    robot: str
+    stream: str
+    episode: int
+    step: int
+    array: np.ndarray
+    seq: int = 0
+    stamp: float = 0.0
+
+
+def encode_sensor(
+    robot: str,
+    stream: str,
+    array: np.ndarray,
+    *,
+    seq: int,
+    episode: int,
+    step: int,
+    encoding: str = "raw",
+    stamp: float | None = None,
+) -> bytes:
+    array = np.asarray(array)
+    if array.dtype.name not in DTYPES:
+        raise ValueError(f"dtype {array.dtype} is not one of {DTYPES}")
+    header = {
+        "schema": SCHEMA,
+        "seq": seq,
+        "stamp": time.time() if stamp is None else stamp,
+        "robot": robot,
+        "stream": stream,
+        "episode": episode,
+        "step": step,
+        "dtype": array.dtype.name,
+        "shape": list(array.shape),
+        "encoding": encoding,
+    }
+    if encoding == "raw":
+        return _frame(header, np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")).tobytes())
+    if encoding == "json":
+        header["values"] = array.tolist()
+        return _frame(header)
+    if encoding in ("png", "jpeg"):
+        import cv2
+
+        bgr = array[..., ::-1] if array.ndim == 3 else array
+        ok, buf = cv2.imencode(".png" if encoding == "png" else ".jpg", np.ascontiguousarray(bgr))
+        if not ok:
+            raise ValueError(f"cannot encode as {encoding}")
+        return _frame(header, buf.tobytes())
+    raise ValueError(f"encoding {encoding!r} is not one of {ENCODINGS}")
+
+
+def decode_sensor(payload: bytes, *, robot: str, stream: str, max_bytes: int) -> SensorSample:
+    """Decode a sensor frame received on sensor_key(robot, stream). Raises Rejected."""
+    header, body = split_frame(payload, max_bytes)
+    if header["robot"] != robot or header.get("stream") != stream:
+        raise Rejected("bad_header", "robot/stream in the header differ from the key")
+    episode, step = _int_field(header, "episode"), _int_field(header, "step")
+    dtype, shape, encoding = header.get("dtype"), header.get("shape"), header.get("encoding", "raw")
+    if dtype not in DTYPES:
+        raise Rejected("bad_dtype", f"dtype {dtype!r} is not one of {DTYPES}")
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 4
+        or not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= 1 << 16 for n in shape)
+    ):
+        raise Rejected("bad_shape", f"shape {shape!r} is not a list of at most 4 sizes")
+    count = math.prod(shape)
+    if encoding == "raw":
+        expected = count * np.dtype(dtype).itemsize
+        if len(body) != expected:
+            raise Rejected("bad_shape", f"body has {len(body)} bytes, shape {shape} of {dtype} needs {expected}")
+        array = np.frombuffer(body, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
+    elif encoding == "json":
+        try:
+            array = np.asarray(header.get("values"), dtype=dtype)
+        except (TypeError, ValueError, OverflowError):
+            raise Rejected("bad_dtype", f"values are not {dtype} numbers") from None
+        if list(array.shape) != shape:
+            raise Rejected("bad_shape", f"values have shape {list(array.shape)}, header says {shape}")
+    elif encoding in ("png", "jpeg"):
+        array = _decode_image(body, dtype, shape)
+    else:
+        raise Rejected("bad_encoding", f"encoding {encoding!r} is not one of {ENCODINGS}")
+    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise Rejected("non_finite", "array contains NaN or inf")
+    return SensorSample(robot, stream, episode, step, array, header["seq"], float(header["stamp"]))
+
+
+def _decode_image(body: bytes, dtype: str, shape: list[int]) -> np.ndarray:
+    import cv2
+
+    if dtype != "uint8" or len(shape) not in (2, 3):
+        raise Rejected("bad_encoding", "png/jpeg frames must be uint8 (H,W) or (H,W,3)")
+    image = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise Rejected("bad_encoding", "body is not a decodable image")
+    if image.ndim == 3:
+        image = image[..., ::-1]
+    if list(image.shape) != shape:
+        raise Rejected("bad_shape", f"image is {list(image.shape)}, header says {shape}")
+    return np.ascontiguousarray(image)
+
+
+# motor commands
+
+
+@dataclass
+class MotorCommand:
+    robot: str
+    episode: int
+    step: int  # the observation step this command answers
+    body: dict[str, Any] = field(default_factory=dict)  # e.g. {"action": 2}
+    seq: int = 0
+
+
+def encode_motor(robot: str, *, seq: int, episode: int, step: int, task: str, body: dict[str, Any]) -> bytes:
+    header = {"schema": SCHEMA, "seq": seq, "stamp": time.time(), "robot": robot, "task": task,
+              "episode": episode, "step": step, **body}
+    return _frame(header)
+
+
+_MOTOR_HEADER = {"schema", "seq", "stamp", "robot", "task", "episode", "step"}
+
+
+def decode_motor(payload: bytes, *, robot: str, max_bytes: int) -> MotorCommand:
+    header, _ = split_frame(payload, max_bytes)
+    if header["robot"] != robot:
+        raise Rejected("bad_header", "robot in the header differs from the key")
+    episode, step = _int_field(header, "episode"), _int_field(header, "step")
+    body = {k: v for k, v in header.items() if k not in _MOTOR_HEADER}
+    return MotorCommand(robot, episode, step, body, header["seq"])
+
+
+# events
+
+
+@dataclass
+class Event:
+    robot: str
+    type: str
+    episode: int
+    step: int
+    reward: float = 0.0
+    terminated: bool = False
+    truncated: bool = False
+    info: dict[str, Any] = field(default_factory=dict)
+    seq: int = 0
+
+
+def encode_event(event: Event, *, seq: int) -> bytes:
+    header = {
+        "schema": SCHEMA, "seq": seq, "stamp": time.time(), "robot": event.robot, "type": event.type,
+        "episode": event.episode, "step": event.step, "reward": float(event.reward),
+        "terminated": bool(event.terminated), "truncated": bool(event.truncated), "info": event.info,
+    }
+    return _frame(header)
+
+
+def decode_event(payload: bytes, *, robot: str, max_bytes: int) -> Event:
+    header, _ = split_frame(payload, max_bytes)
+    if header["robot"] != robot:
+        raise Rejected("bad_header", "robot in the header differs from the key")
+    if header.get("type") not in EVENT_TYPES:
+        raise Rejected("bad_header", f"event type {header.get('type')!r} is not one of {EVENT_TYPES}")
+    reward = header.get("reward", 0.0)
+    if not isinstance(reward, (int, float)) or isinstance(reward, bool) or not math.isfinite(reward):
+        raise Rejected("bad_header", "reward is not a finite number")
+    flags = [header.get(name, False) for name in ("terminated", "truncated")]
+    if not all(isinstance(flag, bool) for flag in flags):
+        raise Rejected("bad_header", "terminated/truncated must be booleans")
+    info = header.get("info", {})
+    if not isinstance(info, dict):
+        raise Rejected("bad_header", "info must be an object")
+    return Event(robot, header["type"], _int_field(header, "episode"), _int_field(header, "step"),
+                 float(reward), flags[0], flags[1], info, header["seq"])
+
+
+# --- RPC (control plane <-> services over Zenoh queryables) ------------------------------------
+
+
+class RpcError(Exception):
+    """An RPC that the callee refused; `status` follows HTTP (404, 409, 422, 501...)."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+def rpc_reply(result: Any = None, error: RpcError | None = None) -> bytes:
+    if error is not None:
+        return json.dumps({"ok": False, "status": error.status, "error": error.message}).encode()
+    return json.dumps({"ok": True, "result": result}, default=_json_default).encode()
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")

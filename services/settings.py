@@ -1,0 +1,53 @@
+"""All runtime settings in one place, read from the environment (`ENACT_*`); CLI flags override."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="ENACT_", extra="ignore")
+
+    # Zenoh. Lists come from the environment comma-separated: ENACT_ZENOH_CONNECT=tcp/a:7447,tcp/b:7447
+    zenoh_mode: Literal["peer", "client", "router"] = "peer"
+    zenoh_connect: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=list)
+
+    # identities
+    agent_id: str = "agent-1"
+    sim_id: str = "sim-1"
+    robot_id: str = "nao-1"
+
+    # control plane
+    api_host: str = "127.0.0.1"
+    api_port: int = 8000
+    rpc_timeout_s: float = 5.0
+
+    # agent
+    checkpoint_dir: Path = Path("checkpoints")
+    autosave_seconds: float = 0.0  # 0 disables periodic checkpoints
+    max_payload_bytes: int = 4 * 1024 * 1024
+    default_task: str = "docking"
+
+    # simulator
+    sim_mode: Literal["lockstep", "realtime"] = "lockstep"
+    control_hz: float = 10.0  # real-time mode
+    lockstep_resend_s: float = 1.0  # re-publish an unanswered observation after this long
+
+    log_level: str = "INFO"
+
+    @field_validator("zenoh_connect", "zenoh_listen", mode="before")
+    @classmethod
+    def _split_endpoints(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [item.strip() for item in value.split(",") if item.strip()]
+        return value
+
+    def with_overrides(self, **overrides: object) -> "Settings":
+        """A copy with the CLI flags that were given (None means 'not given')."""
+        given = {key: value for key, value in overrides.items() if value is not None}
+        return self.model_validate({**self.model_dump(), **given})

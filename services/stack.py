@@ -1,0 +1,95 @@
+"""The embedded deployment: simulator, agent and control plane in one process.
+
+Each service gets its own Zenoh session, as it would on separate machines. The sessions are peers
+on loopback with multicast scouting off: the simulator listens on one port, the agent on another
+and connects to the simulator, the control plane connects to both.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import uvicorn
+import zenoh
+
+from services.agent_service import AgentService
+from services.api.app import create_app
+from services.bus import free_tcp_port, zenoh_config
+from services.settings import Settings
+from services.sim_service import SimService
+
+log = logging.getLogger("enact.stack")
+
+
+@dataclass
+class Stack:
+    settings: Settings
+    sim: SimService | None = None
+    agent: AgentService | None = None
+    server: uvicorn.Server | None = None
+    sessions: list[zenoh.Session] = field(default_factory=list)
+    _server_thread: threading.Thread | None = None
+
+    @property
+    def base_url(self) -> str:
+        return f"http://{self.settings.api_host}:{self.settings.api_port}"
+
+    def start(self, with_sim: bool = True, with_agent: bool = True, with_api: bool = True) -> "Stack":
+        ports = {name: free_tcp_port() for name in ("sim", "agent", "api")}
+        endpoint = {name: f"tcp/127.0.0.1:{port}" for name, port in ports.items()}
+        open_ = lambda name, connect: zenoh.open(  # noqa: E731
+            zenoh_config("peer", [endpoint[name]], connect + list(self.settings.zenoh_connect)))
+        if with_sim:
+            session = open_("sim", [])
+            self.sessions.append(session)
+            self.sim = SimService(self.settings, session).start()
+        if with_agent:
+            session = open_("agent", [endpoint["sim"]] if with_sim else [])
+            self.sessions.append(session)
+            self.agent = AgentService(self.settings, session).start()
+        if with_api:
+            connect = [endpoint[n] for n, on in (("sim", with_sim), ("agent", with_agent)) if on]
+            session = open_("api", connect)
+            self.sessions.append(session)
+            self._serve(create_app(self.settings, session))
+        return self
+
+    def _serve(self, app: Any) -> None:
+        config = uvicorn.Config(app, host=self.settings.api_host, port=self.settings.api_port,
+                                log_level="warning", access_log=False)
+        self.server = uvicorn.Server(config)
+        self._server_thread = threading.Thread(target=self.server.run, name="api", daemon=True)
+        self._server_thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            if not self._server_thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError(f"the API did not start on {self.base_url} (port in use?)")
+            time.sleep(0.02)
+
+    def close(self, checkpoint: bool = True) -> list[dict[str, Any]]:
+        written: list[dict[str, Any]] = []
+        if self.server is not None:
+            self.server.should_exit = True
+            if self._server_thread is not None:
+                self._server_thread.join(timeout=10)
+        if self.agent is not None:
+            written = self.agent.stop(checkpoint=checkpoint)
+        if self.sim is not None:
+            self.sim.stop()
+        for session in reversed(self.sessions):
+            session.close()
+        return written
+
+
+def port_is_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP) as sock:
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True

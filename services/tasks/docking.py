@@ -1,0 +1,117 @@
+"""The `docking` task kind: the Nao walks to the red landmark by camera (thesis Ch. 3).
+
+Wire: the robot publishes its top-camera frame on stream `camera` (uint8 H x W x 3, RGB, any
+resolution) every step; the agent preprocesses it exactly as the in-process experiment does
+(`sim.preprocess.docking_input`, Sec. 3.2) and answers `{"action": a}` with a in 0..3 (forward,
+backward, left, right) or 0..5 with `turn_actions` (turn left, turn right).
+
+Params (POST /tasks): `scenario` ("simple" | "complex"), `turn_actions` (bool), `rule`
+("nonlocal" | "local"), `n_features` (default 4 simple / 36 complex), `lr_q`, `lr_w`,
+`curriculum_trials` (complex only: episodes over which the start region grows to full size).
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any, Mapping
+
+import gymnasium
+import numpy as np
+
+from services.tasks.base import StreamSpec, TaskKind
+
+_SCENARIOS = ("simple", "complex")
+_LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test")
+
+
+def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(params, Mapping):
+        raise ValueError("params must be an object")
+    allowed = {"scenario", "turn_actions", "curriculum_trials", *_LEARNER_KEYS}
+    unknown = sorted(set(params) - allowed)
+    if unknown:
+        raise ValueError(f"unknown docking params {unknown}; allowed: {sorted(allowed)}")
+    out = dict(params)
+    out.setdefault("scenario", "simple")
+    out.setdefault("turn_actions", False)
+    if out["scenario"] not in _SCENARIOS:
+        raise ValueError(f"scenario must be one of {_SCENARIOS}")
+    if not isinstance(out["turn_actions"], bool):
+        raise ValueError("turn_actions must be a boolean")
+    out.setdefault("n_features", 4 if out["scenario"] == "simple" else 36)
+    out.setdefault("curriculum_trials", 1000 if out["scenario"] == "complex" else 0)
+    for key in ("n_features", "curriculum_trials"):
+        if not isinstance(out[key], int) or isinstance(out[key], bool) or out[key] < 0 or out[key] > 100_000:
+            raise ValueError(f"{key} must be an integer in 0..100000")
+    if out["n_features"] < 1:
+        raise ValueError("n_features must be at least 1")
+    for key in ("lr_q", "lr_w", "beta_a_train", "beta_a_test"):
+        if key in out and (not isinstance(out[key], (int, float)) or isinstance(out[key], bool)
+                           or not np.isfinite(out[key]) or out[key] <= 0):
+            raise ValueError(f"{key} must be a positive number")
+    if "rule" in out and out["rule"] not in ("nonlocal", "local"):
+        raise ValueError("rule must be 'nonlocal' or 'local'")
+    return out
+
+
+def make_learner(params: Mapping[str, Any], seed: int):
+    from agent.docking import DockingAgent, DockingConfig
+
+    names = {f.name for f in fields(DockingConfig)}
+    config = DockingConfig(
+        n_actions=6 if params.get("turn_actions") else 4,
+        **{k: params[k] for k in _LEARNER_KEYS if k in params and k in names},
+    )
+    return DockingAgent(config, seed=seed)
+
+
+class Curriculum(gymnasium.Wrapper):
+    """Learning from easy missions (Sec. 3.2): the start region grows linearly over the episodes."""
+
+    def __init__(self, env: gymnasium.Env, trials: int) -> None:
+        super().__init__(env)
+        self.trials = trials
+        self.episodes = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        difficulty = 1.0 if self.trials <= 0 else min(1.0, (self.episodes + 1) / self.trials)
+        self.episodes += 1
+        return self.env.reset(seed=seed, options={"difficulty": difficulty, **(options or {})})
+
+
+def make_world(params: Mapping[str, Any], seed: int) -> gymnasium.Env:
+    from sim.docking import DockingEnv
+
+    env = DockingEnv(scenario=params["scenario"], turn_actions=params["turn_actions"])
+    if params["scenario"] == "complex":
+        return Curriculum(env, params["curriculum_trials"])
+    return env
+
+
+def publish(env: gymnasium.Env, _obs: Any) -> dict[str, np.ndarray]:
+    return {"camera": env.unwrapped.last_frame}
+
+
+def observation(samples: Mapping[str, np.ndarray]) -> np.ndarray:
+    from sim.preprocess import docking_input
+
+    return docking_input(samples["camera"])
+
+
+def apply(body: Mapping[str, Any]) -> int:
+    action = body.get("action")
+    if not isinstance(action, int) or isinstance(action, bool) or not 0 <= action < 6:
+        raise ValueError(f"action must be an integer in 0..5, got {action!r}")
+    return action
+
+
+KIND = TaskKind(
+    name="docking",
+    streams=(StreamSpec("camera", (None, None, 3), ("uint8",)),),
+    make_learner=make_learner,
+    observation=observation,
+    make_world=make_world,
+    publish=publish,
+    apply=apply,
+    check_params=check_params,
+)
