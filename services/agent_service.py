@@ -214,7 +214,7 @@ class AgentService:
     def _task(self, body: dict[str, Any]) -> Task:
         task_id = body.get("task_id")
         if task_id not in self.tasks:
-            raise RpcError(404, f"no task {task_id!r} on agent {self.agent_id}")
+            raise RpcError(404, f"no task {task_id!r} on agent {self.agent_id}", code="no_task")
         return self.tasks[task_id]
 
     def _create(self, body: dict[str, Any]) -> dict[str, Any]:

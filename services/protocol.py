@@ -350,15 +350,16 @@ def decode_event(payload: bytes, *, robot: str, max_bytes: int) -> Event:
 class RpcError(Exception):
     """An RPC that the callee refused; `status` follows HTTP (404, 409, 422, 501...)."""
 
-    def __init__(self, status: int, message: str):
+    def __init__(self, status: int, message: str, code: str | None = None):
         super().__init__(message)
         self.status = status
         self.message = message
+        self.code = code  # machine-readable refinement, e.g. "no_task" for a fan-out miss
 
 
 def rpc_reply(result: Any = None, error: RpcError | None = None) -> bytes:
     if error is not None:
-        return json.dumps({"ok": False, "status": error.status, "error": error.message}).encode()
+        return json.dumps({"ok": False, "status": error.status, "error": error.message, "code": error.code}).encode()
     return json.dumps({"ok": True, "result": result}, default=_json_default).encode()
 
 

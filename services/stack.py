@@ -33,6 +33,7 @@ class Stack:
     agent: AgentService | None = None
     server: uvicorn.Server | None = None
     sessions: list[zenoh.Session] = field(default_factory=list)
+    endpoints: dict[str, str] = field(default_factory=dict)  # service -> its loopback Zenoh endpoint
     _server_thread: threading.Thread | None = None
 
     @property
@@ -41,7 +42,7 @@ class Stack:
 
     def start(self, with_sim: bool = True, with_agent: bool = True, with_api: bool = True) -> "Stack":
         ports = {name: free_tcp_port() for name in ("sim", "agent", "api")}
-        endpoint = {name: f"tcp/127.0.0.1:{port}" for name, port in ports.items()}
+        endpoint = self.endpoints = {name: f"tcp/127.0.0.1:{port}" for name, port in ports.items()}
         open_ = lambda name, connect: zenoh.open(  # noqa: E731
             zenoh_config("peer", [endpoint[name]], connect + list(self.settings.zenoh_connect)))
         if with_sim:

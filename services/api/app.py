@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 import zenoh
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from services.api.control import ControlPlane
@@ -36,6 +37,13 @@ def create_app(settings: Settings | None = None, session: zenoh.Session | None =
                   description="Start and stop learning tasks, checkpoint weights, classify objects.")
     for module in (tasks, checkpoints, robots, classify, health):
         app.include_router(module.router)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # Echo where and what, not the offending input: it may hold NaN, which JSON cannot carry.
+        errors = [{"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+                  for e in exc.errors()]
+        return JSONResponse(status_code=422, content={"detail": errors})
 
     @app.exception_handler(RpcError)
     async def rpc_error(_request: Request, exc: RpcError) -> JSONResponse:

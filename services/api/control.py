@@ -67,7 +67,7 @@ class ControlPlane:
             if reply.get("ok"):
                 result = reply["result"]
                 return {**result, "agent_id": agent} if isinstance(result, dict) else result
-            if reply.get("status") != 404:
+            if reply.get("code") != "no_task":
                 errors.append(RpcError(int(reply.get("status", 500)), str(reply.get("error"))))
         if errors:
             raise errors[0]

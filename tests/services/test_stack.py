@@ -1,0 +1,137 @@
+"""The embedded stack end to end: simulator, agent and control plane over real Zenoh sessions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from tests.conftest import wait_until
+
+
+def create_docking(client, robot="nao-t", **extra):
+    response = client.post("/tasks", json={"kind": "docking", "robot_id": robot, "params": {"scenario": "simple"}, **extra})
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def task_state(client, task_id):
+    response = client.get(f"/tasks/{task_id}")
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def test_docking_task_lifecycle_over_http(client, stack):
+    task = create_docking(client)
+    assert task["simulated_by"] == stack.settings.sim_id and task["state"] == "learning"
+    tid = task["id"]
+
+    wait_until(lambda: task_state(client, tid)["steps"] >= 30, what="steps to rise")
+    assert [t["id"] for t in client.get("/tasks").json()] == [tid]
+    robots = client.get("/robots").json()
+    assert robots == [{"robot_id": "nao-t", "simulated": True, "world": robots[0]["world"], "task_id": tid}]
+
+    stopped = client.post(f"/tasks/{tid}/stop").json()
+    assert stopped["state"] == "stopped"
+    first = client.post(f"/tasks/{tid}/checkpoints")
+    assert first.status_code == 201, first.text
+    steps_then = first.json()["step"]
+    wait_until(lambda: task_state(client, tid)["steps"] >= steps_then + 10, what="acting while stopped")
+    second = client.post(f"/tasks/{tid}/checkpoints").json()
+    weights = [load_file(stack.settings.checkpoint_dir / f"{c['id']}.safetensors") for c in (first.json(), second)]
+    for key in ("W", "Q"):
+        np.testing.assert_array_equal(weights[0][key], weights[1][key], err_msg="learning off froze nothing")
+
+    listed = [c["id"] for c in client.get("/checkpoints").json()]
+    assert first.json()["id"] in listed and second["id"] in listed
+
+    resumed = client.post(f"/tasks/{tid}/resume").json()
+    assert resumed["state"] == "learning"
+    restored = client.post(f"/tasks/{tid}/restore", json={"checkpoint_id": first.json()["id"]})
+    assert restored.status_code == 200, restored.text
+    assert restored.json()["restored_from"] == first.json()["id"]
+    steps_before = restored.json()["steps"]
+    wait_until(lambda: task_state(client, tid)["steps"] >= steps_before + 10, what="learning after restore")
+
+    metrics = client.get("/metrics").text
+    assert f'enact_task_steps_total{{task="{tid}"' in metrics
+    assert "enact_http_requests_total" in metrics
+    health = client.get("/healthz").json()
+    assert health["status"] == "ok" and health["agents"] == ["agent-1"] and health["sims"] == ["sim-1"]
+
+    deleted = client.delete(f"/tasks/{tid}")
+    assert deleted.status_code == 200
+    wait_until(lambda: client.get("/robots").json() == [], what="robot despawned")
+
+
+def test_robot_that_vanishes_truncates_the_episode_and_the_task_goes_on(client, stack):
+    task = create_docking(client, robot="nao-v")
+    tid = task["id"]
+    wait_until(lambda: task_state(client, tid)["steps"] >= 5, what="first steps")
+    # take the robot away mid-episode (its liveliness token goes with it) ...
+    stack.sim.call("robots.despawn", {"robot_id": "nao-v"})
+    state = wait_until(lambda: (s := task_state(client, tid))["lost_episodes"] == 1 and s, what="episode truncated")
+    assert state["robot_alive"] is False and state["truncated_episodes"] >= 1
+    # ... and bring it back: the same task keeps learning
+    stack.sim.call("robots.spawn", {"robot_id": "nao-v", "kind": "docking", "params": task["params"]})
+    wait_until(lambda: task_state(client, tid)["steps"] >= state["steps"] + 10, what="steps after return")
+
+
+def test_realtime_mode_steps_at_the_control_rate(client, stack):
+    stack.settings.control_hz = 50.0
+    task = create_docking(client, robot="nao-rt", mode="realtime")
+    wait_until(lambda: task_state(client, task["id"])["steps"] >= 10, what="real-time steps")
+    world = stack.sim.call("robots.list", {})[0]
+    assert world["mode"] == "realtime"
+
+
+@pytest.mark.parametrize(
+    "body, status, words",
+    [
+        ({"kind": "juggling", "robot_id": "r"}, 422, "kind"),
+        ({"kind": "docking", "robot_id": "a/b"}, 422, "robot_id"),
+        ({"kind": "docking", "robot_id": "r", "params": {"scenario": "moon"}}, 422, "scenario"),
+        ({"kind": "docking", "robot_id": "r", "params": {"speed": 3}}, 422, "unknown docking params"),
+        ({"kind": "docking", "robot_id": "r", "seed": -1}, 422, "seed"),
+        ({"kind": "docking", "robot_id": "r", "bogus": 1}, 422, "bogus"),
+        ({"kind": "docking", "robot_id": "r", "checkpoint_id": "nope"}, 404, "nope"),
+    ],
+)
+def test_invalid_task_requests_are_4xx_with_a_reason(client, body, status, words):
+    response = client.post("/tasks", json=body)
+    assert response.status_code == status, response.text
+    assert words in response.text
+
+
+def test_other_invalid_requests(client):
+    assert client.post("/tasks", content=b"{broken", headers={"content-type": "application/json"}).status_code == 422
+    assert client.get("/tasks/none-such").status_code == 404
+    assert client.post("/tasks/none-such/stop").status_code == 404
+    assert client.post("/tasks/none-such/restore", json={"checkpoint_id": "x"}).status_code == 404
+    task = create_docking(client, robot="nao-x")
+    assert client.post("/tasks", json={"kind": "docking", "robot_id": "nao-x"}).status_code == 409
+    bad = client.post(f"/tasks/{task['id']}/restore", json={"checkpoint_id": "../../etc"})
+    assert bad.status_code == 422
+    missing = client.post(f"/tasks/{task['id']}/restore", json={"checkpoint_id": "missing-1"})
+    assert missing.status_code == 404 and "missing-1" in missing.text
+    assert client.post(f"/tasks/{task['id']}/restore", json={}).status_code == 422
+    metrics = client.get("/metrics").text
+    assert 'status="404"' in metrics and 'status="422"' in metrics
+
+
+def test_a_kind_that_has_not_landed_is_501(client, monkeypatch):
+    import services.tasks as tasks
+
+    monkeypatch.setitem(tasks._MODULES, "reaching", "services.tasks.not_landed_here")
+    response = client.post("/tasks", json={"kind": "reaching", "robot_id": "r2"})
+    assert response.status_code == 501 and "not landed" in response.json()["detail"]
+
+
+def test_classify_validates_its_body(client):
+    for body in ({}, {"series": [[0.0] * 14]}, {"series": [[0.0] * 13, [0.0] * 14]},
+                 {"series": [[0.0] * 14, [0.0] * 14], "robot_id": "r"}):
+        response = client.post("/classify", json=body)
+        assert response.status_code == 422, (body, response.text)
+    nan = b'{"series": [[NaN, 0,0,0,0,0,0,0,0,0,0,0,0,0], [0,0,0,0,0,0,0,0,0,0,0,0,0,0]]}'
+    response = client.post("/classify", content=nan, headers={"content-type": "application/json"})
+    assert response.status_code == 422
