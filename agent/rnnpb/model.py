@@ -15,7 +15,7 @@ import numpy as np
 from agent.base import StateDict, check_state_dict, load_rng_state, rng_state
 
 from .config import RNNPBConfig
-from .network import ParamLayout, activation, activation_inverse, generate_closed_loop, init_params
+from .network import GAIN, ParamLayout, activation, activation_inverse, generate_closed_loop, init_params
 from .recognition import recognize_batch
 from .training import OptimizerState, check_sequences, train_ensemble
 
@@ -125,7 +125,8 @@ class RNNPB:
         pb_arr = np.atleast_2d(pb_arr)
         if pb_arr.ndim != 2 or pb_arr.shape[1] != self.config.n_pb:
             raise ValueError(f"pb must have shape ({self.config.n_pb},) or (K, {self.config.n_pb}), got {np.shape(pb)}")
-        self._rho_of(pb_arr)  # range check
+        if not np.all(np.abs(pb_arr) <= GAIN):
+            raise ValueError(f"PB values must be finite and within [-{GAIN}, {GAIN}] (Eq. 5.2), got {pb_arr}")
         first = np.asarray(first_input, dtype=np.float64)
         first = np.broadcast_to(first, (pb_arr.shape[0], self.config.n_input)) if first.ndim <= 2 else first
         if first.shape != (pb_arr.shape[0], self.config.n_input) or not np.all(np.isfinite(first)):
