@@ -229,7 +229,13 @@ class AgentService:
             kind = get_kind(name)
         except NotLanded as exc:
             raise RpcError(501, str(exc)) from None
-        params = kind.check_params(body.get("params") or {})
+        source = None  # the checkpoint to start from, if any
+        if body.get("checkpoint_id"):
+            source = self.store.meta(body["checkpoint_id"])
+        elif body.get("resume") == "latest":
+            source = self.store.latest(kind=name, robot_id=robot)
+        # a resumed task keeps the configuration it was trained with unless the request names one
+        params = kind.check_params(body.get("params") or (source or {}).get("params") or {})
         seed = body.get("seed", 0)
         if not isinstance(seed, int) or isinstance(seed, bool):
             raise RpcError(422, "seed must be an integer")
@@ -237,12 +243,9 @@ class AgentService:
         if not wire.valid_id(task_id) or task_id in self.tasks:
             raise RpcError(409, f"task id {task_id!r} is invalid or taken")
         task = Task(task_id, kind, robot, params, seed, kind.make_learner(params, seed))
-        if body.get("checkpoint_id"):
-            self._load_checkpoint(task, body["checkpoint_id"])
-        elif body.get("resume") == "latest":
-            found = self.store.latest(kind=name, robot_id=robot)
-            if found is not None:
-                self._load_checkpoint(task, found["id"])
+        if source is not None:
+            record = self._load_checkpoint(task, source["id"])
+            task.steps, task.episodes = int(record.get("step", 0)), int(record.get("episodes", 0))
         self.tasks[task_id] = task
         self.by_robot[robot] = task
         self._publishers[robot] = self.session.declare_publisher(wire.motor_key(robot))
