@@ -1,0 +1,267 @@
+"""Docking world (thesis Sec. 3.2, Fig. 3.1/3.2): a Nao walks to a docking position by vision.
+
+World frame: the landmark's front sign stands at the origin; the robot starts on the -x side and
+at yaw 0 faces +x, i.e. the landmark. The robot's pose is its torso (x, y) and heading yaw.
+
+* Landmark: leading lights (Fig. 3.1). A lower red triangle pointing up at x = 0 and an upper red
+  triangle pointing down 0.25 m behind it. Seen from the docking line (y = 0) their tips point at
+  each other; from the side the rear triangle shifts against the front one (perspective), and
+  both shrink with distance.
+* Docking region: 8 cm across (|y| <= 0.04) and 20 cm deep (0.35 m <= -x <= 0.55 m).
+* Start region: trapezoid with distance -x in [0.60, 0.60 + depth] and half-width
+  0.10 + 0.15 (distance - 0.60). depth = 0.30 m ("simple", near the target) or
+  0.30 + 1.20 d for "complex" with difficulty d in [0, 1] (up to 1.5 m deep at d = 1).
+* Actions: forward, backward (0.12 m), left, right sidesteps (0.05 m); with turn_actions also turn
+  left / right (0.15 rad). A step displaces the whole robot, in its own frame, plus Gaussian noise
+  (translation per axis, rotation). From the farthest start 13 forward + 6 sidesteps reach the
+  region (19 <= 25 steps).
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+
+from sim.nao import Nao
+from sim.preprocess import INPUT_SIZE, docking_input, roi_box
+from sim.world import room, static_box, static_cylinder, static_prism
+
+FORWARD, BACKWARD, LEFT, RIGHT, TURN_LEFT, TURN_RIGHT = range(6)
+ACTION_NAMES = ("forward", "backward", "left", "right", "turn_left", "turn_right")
+FORWARD_STEP_M = 0.12
+SIDE_STEP_M = 0.05
+TURN_STEP_RAD = 0.15
+DEFAULT_STEP_NOISE = (0.01, 0.02)  # (translation std m per axis, rotation std rad) per step
+
+DOCK_HALF_WIDTH = 0.04
+DOCK_NEAR, DOCK_FAR = 0.35, 0.55
+START_NEAR = 0.60
+START_HALF_WIDTH_NEAR, START_WIDENING = 0.10, 0.15
+SIMPLE_DEPTH, COMPLEX_EXTRA_DEPTH = 0.30, 1.20
+
+RED = (0.9, 0.04, 0.04, 1.0)
+TRIANGLE_WIDTH, TRIANGLE_HEIGHT, TRIANGLE_THICKNESS = 0.09, 0.07, 0.02
+FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z, REAR_TRIANGLE_X = 0.43, 0.52, 0.25
+# Walkable area (torso): the robot cannot walk into the landmark stand or the furniture.
+WALK_X, WALK_Y = (-2.8, -0.20), (-1.0, 1.0)
+
+
+class DockingEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, scenario: str = "simple", turn_actions: bool = False, width: int = 160,
+                 height: int = 120, step_noise: tuple[float, float] = DEFAULT_STEP_NOISE,
+                 max_steps: int = 25, render_mode: str | None = None, difficulty: float = 1.0):
+        if scenario not in ("simple", "complex"):
+            raise ValueError(f"scenario must be 'simple' or 'complex', got {scenario!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if len(step_noise) != 2 or not all(math.isfinite(s) and s >= 0 for s in step_noise):
+            raise ValueError(f"step_noise must be two finite stds >= 0, got {step_noise!r}")
+        if int(max_steps) < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        self.scenario = scenario
+        self.turn_actions = bool(turn_actions)
+        self.width, self.height = int(width), int(height)
+        self.step_noise = (float(step_noise[0]), float(step_noise[1]))
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.difficulty = 0.0
+        if scenario == "complex":
+            self.difficulty = self._check_difficulty(difficulty)
+        self.action_space = gym.spaces.Discrete(6 if self.turn_actions else 4)
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (INPUT_SIZE,), np.float32)
+        self.landmark_position = (0.0, 0.0)
+        self.client = p.connect(p.DIRECT)
+        self._build_world()
+        self.robot = Nao(self.client, position=(-START_NEAR, 0.0))
+        self.robot.set_joints(Nao.STAND, instant=True)
+        # Light from behind the robot, so the signs facing it are fully lit.
+        self.robot.light = {"lightDirection": (-1.0, -0.4, 1.6), "lightAmbientCoeff": 0.6,
+                            "lightDiffuseCoeff": 0.45, "lightSpecularCoeff": 0.0, "shadow": 0}
+        # Fails early with a clear message if the resolution is too small for the ROI.
+        docking_input(np.zeros((self.height, self.width, 3), np.uint8))
+        self.last_frame: np.ndarray | None = None
+        self._pose: tuple[float, float, float] | None = None
+        self._steps = 0
+
+    # ------------------------------------------------------------------------- world
+    def _build_world(self) -> None:
+        c = self.client
+        # Leading lights: lower triangle pointing up (front), upper triangle pointing down (rear).
+        w, h = TRIANGLE_WIDTH / 2, TRIANGLE_HEIGHT
+        static_prism(c, [(-w, 0.0), (w, 0.0), (0.0, h)], TRIANGLE_THICKNESS, (0.0, 0.0, FRONT_TRIANGLE_BASE_Z), RED)
+        static_prism(c, [(-w, h), (0.0, 0.0), (w, h)], TRIANGLE_THICKNESS, (REAR_TRIANGLE_X, 0.0, REAR_TRIANGLE_TIP_Z), RED)
+        grey = (0.55, 0.56, 0.58, 1.0)
+        static_cylinder(c, 0.008, FRONT_TRIANGLE_BASE_Z, (0.012, 0.0, FRONT_TRIANGLE_BASE_Z / 2), grey)
+        static_cylinder(c, 0.008, REAR_TRIANGLE_TIP_Z + h, (REAR_TRIANGLE_X + 0.012, 0.0, (REAR_TRIANGLE_TIP_Z + h) / 2), grey)
+        static_box(c, (0.2, 0.12, 0.01), (0.13, 0.0, 0.01), grey)
+        # Furniture; the reddish pieces (terracotta sofa, salmon armchair, maroon cushions) are
+        # distractors that the colour threshold must reject.
+        terracotta, salmon, maroon = (0.78, 0.45, 0.30, 1.0), (0.95, 0.60, 0.55, 1.0), (0.45, 0.12, 0.12, 1.0)
+        wood, white, dark = (0.45, 0.30, 0.18, 1.0), (0.93, 0.93, 0.92, 1.0), (0.25, 0.25, 0.28, 1.0)
+        static_box(c, (0.6, 0.3, 0.2), (-1.0, 1.45, 0.2), terracotta)  # sofa seat
+        static_box(c, (0.6, 0.08, 0.4), (-1.0, 1.72, 0.4), terracotta)  # sofa back
+        static_box(c, (0.12, 0.05, 0.1), (-0.8, 1.55, 0.5), maroon)  # cushion
+        static_box(c, (0.35, 0.35, 0.22), (-0.3, -1.4, 0.22), salmon)  # armchair
+        static_box(c, (0.35, 0.08, 0.45), (-0.3, -1.7, 0.45), salmon)
+        static_box(c, (0.12, 0.05, 0.1), (-0.4, -1.3, 0.52), maroon)
+        static_box(c, (0.4, 0.3, 0.02), (-2.2, -1.2, 0.72), wood)  # table top and legs
+        for dx in (-0.35, 0.35):
+            for dy in (-0.25, 0.25):
+                static_box(c, (0.025, 0.025, 0.35), (-2.2 + dx, -1.2 + dy, 0.35), wood)
+        static_box(c, (0.15, 0.5, 0.6), (0.82, 0.9, 0.6), white)  # shelf behind the landmark
+        static_box(c, (0.12, 0.4, 0.03), (0.8, 0.9, 0.85), dark)
+        static_box(c, (0.15, 0.45, 0.35), (0.82, -1.0, 0.35), wood)  # sideboard
+        static_cylinder(c, 0.12, 0.35, (-2.6, 1.4, 0.175), dark)  # plant pot
+        static_cylinder(c, 0.25, 0.5, (-2.6, 1.4, 0.6), (0.25, 0.5, 0.22, 1.0), collide=False)
+        # The room last: TinyRenderer draws bodies in creation order and skips the shading of
+        # pixels that fail the depth test, so near objects first save most of the wall's cost.
+        room(c, (-3.0, 1.0), (-1.8, 1.8))
+
+    # ------------------------------------------------------------------------- geometry
+    @staticmethod
+    def _check_difficulty(difficulty) -> float:
+        d = float(difficulty)
+        if not (0.0 <= d <= 1.0):
+            raise ValueError(f"difficulty must be in [0, 1], got {difficulty!r}")
+        return d
+
+    def start_depth(self, difficulty: float | None = None) -> float:
+        """Depth (m) of the start trapezoid."""
+        if self.scenario == "simple":
+            return SIMPLE_DEPTH
+        d = self.difficulty if difficulty is None else self._check_difficulty(difficulty)
+        return SIMPLE_DEPTH + COMPLEX_EXTRA_DEPTH * d
+
+    @staticmethod
+    def _start_half_width(distance: float) -> float:
+        return START_HALF_WIDTH_NEAR + START_WIDENING * (distance - START_NEAR)
+
+    def geometry(self, difficulty: float | None = None) -> dict:
+        """Regions as (x, y) corner lists, for plots: docking region, start trapezoid, landmark."""
+        far = START_NEAR + self.start_depth(difficulty)
+        near_w, far_w = self._start_half_width(START_NEAR), self._start_half_width(far)
+        return {
+            "docking_region": [(-DOCK_FAR, -DOCK_HALF_WIDTH), (-DOCK_NEAR, -DOCK_HALF_WIDTH),
+                               (-DOCK_NEAR, DOCK_HALF_WIDTH), (-DOCK_FAR, DOCK_HALF_WIDTH)],
+            "start_region": [(-far, -far_w), (-START_NEAR, -near_w), (-START_NEAR, near_w), (-far, far_w)],
+            "landmark": [(0.0, 0.0), (REAR_TRIANGLE_X, 0.0)],
+        }
+
+    @staticmethod
+    def in_docking_region(x: float, y: float) -> bool:
+        return abs(y) <= DOCK_HALF_WIDTH and DOCK_NEAR <= -x <= DOCK_FAR
+
+    def landmark_points(self) -> np.ndarray:
+        """World corners (6, 3) of the two triangles' faces towards the robot."""
+        w, h = TRIANGLE_WIDTH / 2, TRIANGLE_HEIGHT
+        x0, x1 = -TRIANGLE_THICKNESS / 2, REAR_TRIANGLE_X - TRIANGLE_THICKNESS / 2
+        zf, zr = FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z
+        return np.array([(x0, -w, zf), (x0, w, zf), (x0, 0, zf + h), (x1, -w, zr + h), (x1, w, zr + h), (x1, 0, zr)])
+
+    def _project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel (row, col) of world points in the top camera; NaN for points behind it."""
+        eye, rotation = self.robot.camera_pose("CameraTop")
+        local = (points - eye) @ rotation  # columns: forward, left, up
+        tan_v = math.tan(math.radians(47.6) / 2)
+        tan_h = tan_v * self.width / self.height
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = (0.5 - 0.5 * (local[:, 1] / local[:, 0]) / tan_h) * self.width
+            row = (0.5 - 0.5 * (local[:, 2] / local[:, 0]) / tan_v) * self.height
+        pixels = np.stack([row, col], axis=1)
+        pixels[local[:, 0] <= 0.01] = np.nan
+        return pixels
+
+    def landmark_in_roi(self, whole: bool) -> bool:
+        """Whether the landmark (all corners if `whole`, else its centre) projects into the ROI."""
+        top, bottom, left, right = roi_box(self.height, self.width)
+        points = self.landmark_points()
+        if not whole:
+            points = points[[2, 5]].mean(axis=0, keepdims=True)  # between the two tips
+        pixels = self._project(points)
+        inside = (pixels[:, 0] >= top) & (pixels[:, 0] < bottom) & (pixels[:, 1] >= left) & (pixels[:, 1] < right)
+        return bool(np.all(inside))
+
+    # ------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if "difficulty" in options:
+            if self.scenario != "complex":
+                raise ValueError("difficulty only applies to scenario='complex'; the simple start region is fixed")
+            self.difficulty = self._check_difficulty(options.pop("difficulty"))
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty' is known")
+        depth = self.start_depth()
+        far_half_width = self._start_half_width(START_NEAR + depth)
+        for _ in range(1000):  # rejection sampling: uniform over the trapezoid's area
+            distance = START_NEAR + depth * self.np_random.random()
+            y = far_half_width * (2.0 * self.np_random.random() - 1.0)
+            if abs(y) > self._start_half_width(distance):
+                continue
+            self._set_pose(-distance, y, 0.0)
+            if self.landmark_in_roi(whole=True):
+                break
+        else:  # cannot happen with the geometry above; kept so a bad edit fails loudly
+            raise RuntimeError("no start pose with the landmark in view")
+        self._steps = 0
+        return self._observe(), self._info()
+
+    def step(self, action):
+        if self._pose is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an int in [0, {self.action_space.n}), got {action!r}")
+        action = int(action)
+        forward = {FORWARD: FORWARD_STEP_M, BACKWARD: -FORWARD_STEP_M}.get(action, 0.0)
+        left = {LEFT: SIDE_STEP_M, RIGHT: -SIDE_STEP_M}.get(action, 0.0)
+        turn = {TURN_LEFT: TURN_STEP_RAD, TURN_RIGHT: -TURN_STEP_RAD}.get(action, 0.0)
+        translation_std, rotation_std = self.step_noise
+        forward += translation_std * self.np_random.standard_normal()
+        left += translation_std * self.np_random.standard_normal()
+        turn += rotation_std * self.np_random.standard_normal()
+        x, y, yaw = self._pose
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        x = min(max(x + cos * forward - sin * left, WALK_X[0]), WALK_X[1])
+        y = min(max(y + sin * forward + cos * left, WALK_Y[0]), WALK_Y[1])
+        yaw = math.atan2(math.sin(yaw + turn), math.cos(yaw + turn))
+        self._set_pose(x, y, yaw)
+        self._steps += 1
+        obs = self._observe()
+        success = self.in_docking_region(x, y)
+        truncated = (not success) and self._steps >= self.max_steps
+        return obs, float(success), success, truncated, self._info()
+
+    def render(self):
+        if self.render_mode == "rgb_array" and self.last_frame is not None:
+            return self.last_frame.copy()
+        return None
+
+    def close(self):
+        if self.client is not None:
+            p.disconnect(self.client)
+            self.client = None
+
+    # ------------------------------------------------------------------------- internals
+    def _set_pose(self, x: float, y: float, yaw: float) -> None:
+        self._pose = (float(x), float(y), float(yaw))
+        self.robot.set_base_pose(*self._pose)
+
+    def _observe(self) -> np.ndarray:
+        self.last_frame = self.robot.camera_frame("CameraTop", self.width, self.height)
+        return docking_input(self.last_frame)
+
+    def _info(self) -> dict:
+        x, y, yaw = self._pose
+        return {
+            "pose": np.array(self._pose, dtype=np.float64),
+            "success": self.in_docking_region(x, y),
+            "in_view": self.landmark_in_roi(whole=False),
+            "distance": float(math.hypot(x, y)),
+            "difficulty": self.difficulty,
+            "steps": self._steps,
+        }

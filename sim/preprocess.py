@@ -1,0 +1,70 @@
+"""Camera preprocessing for docking (thesis Sec. 3.2, Fig. 3.2 B/C).
+
+"The raw camera image is simply cropped and color-thresholded. After downsizing (32 x 10 pixels)
+and a grayscale conversion, it is then directly used as input to the network."
+
+Here, per frame of any resolution:
+1. crop the region of interest (ROI, the thesis's white dotted rectangle): the full width and the
+   horizontal band of rows in which the landmark appears from every start and docking pose;
+2. colour threshold in HSV: saturated, bright red only (hue within +-12 deg of red, saturation
+   >= 0.65, value >= 0.55). Reddish furniture (terracotta, salmon, maroon) fails one of the three;
+3. downsize the binary mask to 32 x 10 with area averaging, so a cell's grey level is the share of
+   red pixels it covers (this is the grayscale image of Fig. 3.2 C);
+4. flatten row by row to a float32 320-vector in [0, 1] (reshape(10, 32) gives the image back).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+INPUT_WIDTH, INPUT_HEIGHT = 32, 10
+INPUT_SIZE = INPUT_WIDTH * INPUT_HEIGHT
+# ROI as fractions of the frame (top, bottom, left, right). Chosen from the docking geometry: the
+# landmark spans rows 0.34..0.78 of the top camera at the nearest docking pose (0.35 m) and
+# shrinks towards row 0.5 with distance (see docs/nao.md).
+ROI = (0.30, 0.80, 0.0, 1.0)
+# OpenCV HSV: hue in [0, 180) (half degrees), saturation and value in [0, 255].
+RED_HUE_HALF_DEG = 6
+MIN_SATURATION = int(round(0.65 * 255))
+MIN_VALUE = int(round(0.55 * 255))
+
+
+def _check_frame(frame: np.ndarray) -> None:
+    if not isinstance(frame, np.ndarray):
+        raise ValueError(f"frame must be a numpy array, got {type(frame).__name__}")
+    if frame.dtype != np.uint8:
+        raise ValueError(f"frame must be uint8 RGB, got dtype {frame.dtype}")
+    if frame.ndim != 3 or frame.shape[2] != 3:
+        raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    if bottom - top < INPUT_HEIGHT or right - left < INPUT_WIDTH:
+        raise ValueError(
+            f"frame {frame.shape[1]}x{frame.shape[0]} is too small: its ROI must be at least "
+            f"{INPUT_WIDTH}x{INPUT_HEIGHT} pixels"
+        )
+
+
+def roi_box(height: int, width: int) -> tuple[int, int, int, int]:
+    """Pixel bounds (top, bottom, left, right) of the ROI in a frame of this size (end exclusive)."""
+    top, bottom, left, right = ROI
+    return (int(round(top * height)), int(round(bottom * height)),
+            int(round(left * width)), int(round(right * width)))
+
+
+def red_mask(rgb: np.ndarray) -> np.ndarray:
+    """uint8 mask (255 = landmark red) of an RGB uint8 image."""
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    hue, saturation, value = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    red_hue = (hue <= RED_HUE_HALF_DEG) | (hue >= 180 - RED_HUE_HALF_DEG)
+    red = red_hue & (saturation >= MIN_SATURATION) & (value >= MIN_VALUE)
+    return red.astype(np.uint8) * 255
+
+
+def docking_input(frame: np.ndarray) -> np.ndarray:
+    """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1]."""
+    _check_frame(frame)
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    mask = red_mask(frame[top:bottom, left:right])
+    small = cv2.resize(mask, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
+    return (small.astype(np.float32) / np.float32(255.0)).reshape(INPUT_SIZE)
