@@ -1,0 +1,113 @@
+"""A typed REST client for the control plane, for researchers who script experiments.
+
+    from clients.rest import EnactClient
+    with EnactClient("http://127.0.0.1:8000") as enact:
+        task = enact.create_task("docking", "nao-1", params={"scenario": "simple"})
+        enact.wait_for(task["id"], lambda t: t["episodes"] >= 50)
+        checkpoint = enact.checkpoint(task["id"])
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import httpx
+
+
+class EnactError(Exception):
+    """The control plane refused a request; `status` is the HTTP status, `detail` its reason."""
+
+    def __init__(self, status: int, detail: Any):
+        super().__init__(f"HTTP {status}: {detail}")
+        self.status = status
+        self.detail = detail
+
+
+class EnactClient:
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", timeout: float = 30.0) -> None:
+        self._http = httpx.Client(base_url=base_url, timeout=timeout)
+
+    def __enter__(self) -> "EnactClient":
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _call(self, method: str, path: str, **kwargs: Any) -> Any:
+        response = self._http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            try:
+                detail = response.json().get("detail", response.text)
+            except ValueError:
+                detail = response.text
+            raise EnactError(response.status_code, detail)
+        if response.headers.get("content-type", "").startswith("application/json"):
+            return response.json()
+        return response.text
+
+    # tasks
+    def create_task(self, kind: str, robot_id: str, params: dict[str, Any] | None = None, *, seed: int = 0,
+                    mode: str | None = None, resume_latest: bool = False, checkpoint_id: str | None = None,
+                    agent_id: str | None = None) -> dict[str, Any]:
+        body: dict[str, Any] = {"kind": kind, "robot_id": robot_id, "params": params or {}, "seed": seed}
+        for key, value in (("mode", mode), ("checkpoint_id", checkpoint_id), ("agent_id", agent_id)):
+            if value is not None:
+                body[key] = value
+        if resume_latest:
+            body["resume"] = "latest"
+        return self._call("POST", "/tasks", json=body)
+
+    def tasks(self) -> list[dict[str, Any]]:
+        return self._call("GET", "/tasks")
+
+    def task(self, task_id: str) -> dict[str, Any]:
+        return self._call("GET", f"/tasks/{task_id}")
+
+    def stop(self, task_id: str) -> dict[str, Any]:
+        return self._call("POST", f"/tasks/{task_id}/stop")
+
+    def resume(self, task_id: str) -> dict[str, Any]:
+        return self._call("POST", f"/tasks/{task_id}/resume")
+
+    def delete(self, task_id: str) -> dict[str, Any]:
+        return self._call("DELETE", f"/tasks/{task_id}")
+
+    def wait_for(self, task_id: str, predicate: Callable[[dict[str, Any]], bool], timeout: float = 600.0,
+                 interval: float = 0.5) -> dict[str, Any]:
+        """Poll the task until `predicate(task)` holds; TimeoutError otherwise."""
+        deadline = time.monotonic() + timeout
+        while True:
+            state = self.task(task_id)
+            if predicate(state):
+                return state
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"task {task_id} did not reach the condition in {timeout} s: {state}")
+            time.sleep(interval)
+
+    # checkpoints
+    def checkpoint(self, task_id: str) -> dict[str, Any]:
+        return self._call("POST", f"/tasks/{task_id}/checkpoints")
+
+    def checkpoints(self) -> list[dict[str, Any]]:
+        return self._call("GET", "/checkpoints")
+
+    def restore(self, task_id: str, checkpoint_id: str) -> dict[str, Any]:
+        return self._call("POST", f"/tasks/{task_id}/restore", json={"checkpoint_id": checkpoint_id})
+
+    # perception, robots, health
+    def classify(self, series: list[list[float]] | None = None, robot_id: str | None = None) -> dict[str, Any]:
+        body = {"series": series} if series is not None else {"robot_id": robot_id}
+        return self._call("POST", "/classify", json=body)
+
+    def robots(self) -> list[dict[str, Any]]:
+        return self._call("GET", "/robots")
+
+    def health(self) -> dict[str, Any]:
+        return self._call("GET", "/healthz")
+
+    def metrics(self) -> str:
+        return self._call("GET", "/metrics")

@@ -1,0 +1,136 @@
+"""The robot SDK: stream a robot's sensors to an enact agent over Zenoh and receive its commands.
+
+For owners of other robots (docs/protocol.md has the same contract for any language):
+
+    from clients.robot import RobotLink
+    with RobotLink("my-nao", connect=["tcp/router-host:7447"]) as robot:
+        command = robot.begin({"camera": frame})              # episode_start + sensors, wait
+        while command is not None:
+            frame, reward, done = my_robot.execute(command["action"])
+            command = robot.step({"camera": frame}, reward, terminated=done)
+
+`begin` and `step` publish one step (the event, then one sample per stream) and, in lockstep,
+wait for the command that answers it. `send_*` variants publish without waiting (real-time use:
+read `latest_command()` at your own control rate).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from typing import Any, Mapping
+
+import numpy as np
+import zenoh
+
+from services import protocol as wire
+from services.bus import zenoh_config
+
+
+class RobotLink:
+    def __init__(self, robot_id: str, connect: list[str], *, mode: str = "client", listen: list[str] | None = None,
+                 encoding: Mapping[str, str] | None = None, timeout: float = 10.0, max_bytes: int = 1 << 20) -> None:
+        if not wire.valid_id(robot_id):
+            raise ValueError("robot_id must be 1-64 characters of letters, digits, '-', '_' or '.'")
+        self.robot_id, self.timeout, self.max_bytes = robot_id, timeout, max_bytes
+        self.encoding = dict(encoding or {})  # stream -> "raw" | "png" | "jpeg" | "json"
+        self.session = zenoh.open(zenoh_config(mode, listen or [], connect))
+        self._events = self.session.declare_publisher(wire.events_key(robot_id))
+        self._streams: dict[str, zenoh.Publisher] = {}
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()
+        self._latest: wire.MotorCommand | None = None
+        self._lock = threading.Lock()
+        self._motor = self.session.declare_subscriber(wire.motor_key(robot_id), self._on_motor)
+        self._token = self.session.liveliness().declare_token(wire.robot_token_key(robot_id))
+        self._seq = wire.Sequencer()
+        self.episode, self.step_index = -1, 0
+        self.rejected_commands = 0
+
+    def __enter__(self) -> "RobotLink":
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self._motor.undeclare()
+        self.session.close()
+
+    def _on_motor(self, sample: zenoh.Sample) -> None:
+        self._commands.put(sample.payload.to_bytes())  # decoded off the Zenoh thread
+
+    # --- publishing ------------------------------------------------------------------------
+
+    def _publish(self, event: wire.Event, sensors: Mapping[str, np.ndarray]) -> None:
+        self._events.put(wire.encode_event(event, seq=self._seq()))
+        for stream, array in sensors.items():
+            if stream not in self._streams:
+                self._streams[stream] = self.session.declare_publisher(wire.sensor_key(self.robot_id, stream))
+            self._streams[stream].put(wire.encode_sensor(
+                self.robot_id, stream, np.asarray(array), seq=self._seq(), episode=event.episode,
+                step=event.step, encoding=self.encoding.get(stream, "raw")))
+
+    def send_begin(self, sensors: Mapping[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
+        self.episode, self.step_index = self.episode + 1, 0
+        self._publish(wire.Event(self.robot_id, "episode_start", self.episode, 0, info=info or {}), sensors)
+
+    def send_step(self, sensors: Mapping[str, np.ndarray], reward: float, terminated: bool = False,
+                  truncated: bool = False, info: dict[str, Any] | None = None) -> None:
+        if self.episode < 0:
+            raise RuntimeError("call begin() before step()")
+        self.step_index += 1
+        self._publish(wire.Event(self.robot_id, "step", self.episode, self.step_index, float(reward),
+                                 terminated, truncated, info or {}), sensors)
+        if terminated or truncated:
+            end = wire.Event(self.robot_id, "episode_end", self.episode, self.step_index, float(reward),
+                             terminated, truncated, info or {})
+            self._events.put(wire.encode_event(end, seq=self._seq()))
+
+    # --- commands --------------------------------------------------------------------------
+
+    def wait_command(self, timeout: float | None = None) -> dict[str, Any]:
+        """The command answering the current step; TimeoutError if none comes in time."""
+        while True:
+            try:
+                payload = self._commands.get(timeout=self.timeout if timeout is None else timeout)
+            except queue.Empty:
+                raise TimeoutError(f"no motor command for step {self.step_index} of episode {self.episode}") from None
+            try:
+                command = wire.decode_motor(payload, robot=self.robot_id, max_bytes=self.max_bytes)
+            except wire.Rejected:
+                self.rejected_commands += 1
+                continue
+            with self._lock:
+                self._latest = command
+            if (command.episode, command.step) == (self.episode, self.step_index):
+                return command.body
+
+    def latest_command(self) -> dict[str, Any] | None:
+        """Real-time use: the newest command received so far (drains the queue)."""
+        while True:
+            try:
+                payload = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                command = wire.decode_motor(payload, robot=self.robot_id, max_bytes=self.max_bytes)
+            except wire.Rejected:
+                self.rejected_commands += 1
+                continue
+            with self._lock:
+                self._latest = command
+        with self._lock:
+            return None if self._latest is None else self._latest.body
+
+    def begin(self, sensors: Mapping[str, np.ndarray], info: dict[str, Any] | None = None) -> dict[str, Any]:
+        self.send_begin(sensors, info)
+        return self.wait_command()
+
+    def step(self, sensors: Mapping[str, np.ndarray], reward: float, terminated: bool = False,
+             truncated: bool = False, info: dict[str, Any] | None = None) -> dict[str, Any] | None:
+        """Publish the step; returns the next command, or None once the episode is over."""
+        self.send_step(sensors, reward, terminated, truncated, info)
+        if terminated or truncated:
+            return None
+        return self.wait_command()
