@@ -70,8 +70,8 @@ FACE_TILT_DEG = 35.0
 
 # Fixed scaling of the shoulder torque (N m) into [-0.5, 0.5], set once from the simulated trials
 # so that the values of all eight bricks span most of the interval (see docs/bricks.md).
-TORQUE_LOW = -0.70
-TORQUE_HIGH = -0.40
+TORQUE_LOW = -0.47
+TORQUE_HIGH = -0.34
 
 SERIES_LENGTH = 14
 
