@@ -1,0 +1,212 @@
+"""The docking world: Gymnasium contract, geometry, motion, solvability and what the camera sees."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sim  # noqa: F401  (registers the envs)
+from sim.docking import (
+    BACKWARD, FORWARD, FORWARD_STEP_M, LEFT, RIGHT, SIDE_STEP_M, TURN_LEFT, TURN_RIGHT, TURN_STEP_RAD,
+    DockingEnv,
+)
+from sim.preprocess import INPUT_HEIGHT, INPUT_WIDTH, docking_input
+
+
+@pytest.fixture
+def quiet_env():
+    env = DockingEnv(scenario="complex", turn_actions=True, step_noise=(0.0, 0.0))
+    yield env
+    env.close()
+
+
+def _inside(polygon, x, y) -> bool:
+    """Point in convex polygon (corners counter-clockwise)."""
+    corners = np.asarray(polygon)
+    for k in range(len(corners)):
+        a, b = corners[k], corners[(k + 1) % len(corners)]
+        if (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]) < -1e-9:
+            return False
+    return True
+
+
+def test_env_checker_and_registration():
+    for kwargs in ({}, {"scenario": "complex", "turn_actions": True, "render_mode": "rgb_array"}):
+        env = gym.make("enact/Docking-v0", **kwargs)
+        check_env(env.unwrapped, skip_render_check=False)
+        assert env.observation_space.shape == (320,) and env.observation_space.dtype == np.float32
+        assert env.action_space.n == (6 if kwargs else 4)
+        env.close()
+
+
+def test_reset_is_seeded_and_observation_is_the_preprocessed_frame():
+    env = DockingEnv(width=160, height=120, render_mode="rgb_array")
+    obs_a, info_a = env.reset(seed=7)
+    frame = env.render()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+    np.testing.assert_array_equal(obs_a, docking_input(env.last_frame))
+    assert obs_a.sum() > 1.0  # the landmark is in view
+    assert set(info_a) >= {"pose", "success", "in_view"} and info_a["in_view"] and not info_a["success"]
+    obs_b, info_b = env.reset(seed=7)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    np.testing.assert_array_equal(info_a["pose"], info_b["pose"])
+    env.close()
+    env.close()  # closing twice is harmless
+
+
+@pytest.mark.parametrize("scenario,difficulty,far", [("simple", None, 0.9), ("complex", 0.0, 0.9), ("complex", 0.5, 1.5),
+                                                     ("complex", 1.0, 2.1)])
+def test_starts_lie_in_the_trapezoid_with_landmark_in_view(scenario, difficulty, far):
+    env = DockingEnv(scenario=scenario)
+    options = None if difficulty is None else {"difficulty": difficulty}
+    env.reset(seed=0, options=options)
+    polygon = env.geometry()["start_region"]
+    assert min(corner[0] for corner in polygon) == pytest.approx(-far)
+    distances = []
+    for _ in range(40):
+        _, info = env.reset()
+        x, y, yaw = info["pose"]
+        assert _inside(polygon, x, y) and yaw == 0.0
+        assert env.landmark_in_roi(whole=True)
+        distances.append(-x)
+    assert max(distances) > far - 0.35 * (far - 0.6) and min(distances) >= 0.6
+    env.close()
+
+
+def test_difficulty_and_options_are_checked():
+    simple = DockingEnv(scenario="simple")
+    with pytest.raises(ValueError, match="complex"):
+        simple.reset(options={"difficulty": 0.5})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        simple.reset(options={"speed": 2})
+    simple.close()
+    complex_ = DockingEnv(scenario="complex")
+    assert complex_.difficulty == 1.0
+    with pytest.raises(ValueError, match="difficulty"):
+        complex_.reset(options={"difficulty": 1.5})
+    complex_.reset(options={"difficulty": 0.25})
+    assert complex_.difficulty == 0.25 and complex_.start_depth() == pytest.approx(0.6)
+    complex_.close()
+    for bad in ({"scenario": "hard"}, {"step_noise": (-1.0, 0.0)}, {"max_steps": 0}, {"render_mode": "human"},
+                {"width": 20, "height": 10}):
+        with pytest.raises(ValueError):
+            DockingEnv(**bad)
+
+
+def test_actions_move_the_robot_in_its_own_frame(quiet_env):
+    env = quiet_env
+    env.reset(seed=1)
+    env._set_pose(-1.0, 0.0, 0.0)
+    moves = [(FORWARD, (FORWARD_STEP_M, 0, 0)), (BACKWARD, (-FORWARD_STEP_M, 0, 0)), (LEFT, (0, SIDE_STEP_M, 0)),
+             (RIGHT, (0, -SIDE_STEP_M, 0)), (TURN_LEFT, (0, 0, TURN_STEP_RAD)), (TURN_RIGHT, (0, 0, -TURN_STEP_RAD))]
+    for action, delta in moves:
+        before = np.array(env._pose)
+        _, _, _, _, info = env.step(action)
+        np.testing.assert_allclose(info["pose"] - before, delta, atol=1e-9)
+    env._set_pose(-1.0, 0.0, math.pi / 2)  # facing +y: forward moves along +y, left along -x
+    _, _, _, _, info = env.step(FORWARD)
+    np.testing.assert_allclose(info["pose"][:2], (-1.0, FORWARD_STEP_M), atol=1e-9)
+    _, _, _, _, info = env.step(LEFT)
+    np.testing.assert_allclose(info["pose"][:2], (-1.0 - SIDE_STEP_M, FORWARD_STEP_M), atol=1e-9)
+    with pytest.raises(ValueError):
+        env.step(6)
+
+
+def test_four_action_env_rejects_turns_and_step_before_reset():
+    env = DockingEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(FORWARD)
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step(TURN_LEFT)
+    env.close()
+
+
+def test_step_noise_perturbs_translation_and_rotation():
+    env = DockingEnv(scenario="complex", step_noise=(0.01, 0.02))
+    env.reset(seed=3)
+    yaw_changes, side_changes = [], []
+    for _ in range(60):
+        env._set_pose(-1.5, 0.0, 0.0)
+        _, _, _, _, info = env.step(FORWARD)
+        yaw_changes.append(info["pose"][2])
+        side_changes.append(info["pose"][1])
+    assert np.std(yaw_changes) == pytest.approx(0.02, rel=0.35)
+    assert np.std(side_changes) == pytest.approx(0.01, rel=0.35)
+    env.close()
+
+
+def _scripted_docking(env, start):
+    """Sidestep onto the docking line, then walk forward; returns (steps, terminated, reward)."""
+    env._set_pose(*start)
+    env._steps = 0
+    for step in range(1, 26):
+        x, y, _ = env._pose
+        # Within half a sidestep (plus margin) of the line, but inside the 4 cm half-width.
+        action = RIGHT if y > 0.03 else LEFT if y < -0.03 else FORWARD
+        _, reward, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return step, terminated, reward, info
+    raise AssertionError("episode did not end within 25 steps")
+
+
+def test_every_start_corner_is_solvable_within_25_steps(quiet_env):
+    env = quiet_env
+    env.reset(seed=0, options={"difficulty": 1.0})
+    for x, y in env.geometry()["start_region"]:
+        steps, terminated, reward, info = _scripted_docking(env, (x, y, 0.0))
+        assert terminated and reward == 1.0 and info["success"] and steps <= 25, (x, y, steps)
+        assert env.in_docking_region(*info["pose"][:2])
+
+
+def test_walking_away_truncates_after_max_steps_without_reward():
+    env = DockingEnv(max_steps=25)
+    env.reset(seed=2)
+    rewards = []
+    for step in range(25):
+        _, reward, terminated, truncated, _ = env.step(BACKWARD)
+        rewards.append(reward)
+        assert not terminated and truncated == (step == 24)
+    assert sum(rewards) == 0.0
+    env.close()
+
+
+def _rear_minus_front_column(obs: np.ndarray) -> float:
+    """Column centroid of the upper (rear) sign minus that of the lower (front) sign."""
+    image = obs.reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    columns = np.arange(INPUT_WIDTH)
+    upper, lower = image[:4], image[4:]
+    return float((upper.sum(0) @ columns) / upper.sum() - (lower.sum(0) @ columns) / lower.sum())
+
+
+def test_landmark_look_depends_on_viewpoint(quiet_env):
+    env = quiet_env
+    env.reset(seed=0)
+    views = {}
+    for y in (0.12, 0.0, -0.12):
+        env._set_pose(-0.5, y, 0.0)
+        views[y] = env._observe()
+    # Leading lights: from the left (+y) the rear sign appears left of the front one, and vice versa.
+    assert _rear_minus_front_column(views[0.12]) < -0.5
+    assert abs(_rear_minus_front_column(views[0.0])) < 0.5
+    assert _rear_minus_front_column(views[-0.12]) > 0.5
+    # Farther away the landmark covers fewer input cells.
+    env._set_pose(-1.8, 0.0, 0.0)
+    assert env._observe().sum() < 0.3 * views[0.0].sum()
+
+
+def test_reddish_furniture_does_not_pass_the_threshold(quiet_env):
+    env = quiet_env
+    env.reset(seed=0)
+    for yaw in (1.2, -1.2):  # towards the terracotta sofa and the salmon armchair
+        env._set_pose(-1.0, 0.0, yaw)
+        obs = env._observe()
+        frame = env.last_frame.astype(int)
+        reddish = (frame[..., 0] > frame[..., 1] + 40) & (frame[..., 0] > frame[..., 2] + 40)
+        assert reddish.mean() > 0.1, "the distractor should fill much of the view"
+        assert obs.sum() == 0.0
+        assert not env._info()["in_view"]

@@ -1,0 +1,91 @@
+"""Docking preprocessing: crop, red threshold, 32 x 10 downsizing, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.preprocess import INPUT_HEIGHT, INPUT_SIZE, INPUT_WIDTH, ROI, docking_input, red_mask, roi_box
+
+LANDMARK_RED = (190, 8, 8)  # the landmark's front face as the docking world renders it
+SHADED_RED = (150, 6, 6)  # a side face in less light
+# Reddish distractors as rendered: terracotta sofa, salmon armchair, maroon cushion, orange, pink.
+DISTRACTORS = [(192, 110, 73), (201, 127, 116), (94, 24, 24), (230, 120, 20), (235, 148, 170)]
+
+
+def _frame(height=120, width=160, background=(178, 153, 115)):
+    return np.tile(np.array(background, np.uint8), (height, width, 1))
+
+
+def test_output_shape_dtype_range_for_several_resolutions():
+    for height, width in ((120, 160), (240, 320), (60, 80), (480, 640)):
+        frame = _frame(height, width)
+        top, bottom, left, right = roi_box(height, width)
+        frame[top + 2:bottom - 2, width // 3:width // 2] = LANDMARK_RED
+        vector = docking_input(frame)
+        assert vector.shape == (INPUT_SIZE,) == (320,)
+        assert vector.dtype == np.float32
+        assert vector.min() >= 0.0 and vector.max() <= 1.0
+        assert vector.max() == pytest.approx(1.0)
+
+
+def test_red_block_maps_to_its_cells_and_resolution_does_not_matter():
+    inputs = []
+    for scale in (1, 2, 4):
+        frame = _frame(120 * scale, 160 * scale)
+        top, _, _, _ = roi_box(120 * scale, 160 * scale)
+        # Block covering ROI rows 2..5 (of 10) and columns 10..15 (of 32): 6 px per row cell at scale 1.
+        rows = slice(top + 12 * scale, top + 36 * scale)
+        cols = slice(50 * scale, 80 * scale)
+        frame[rows, cols] = LANDMARK_RED
+        inputs.append(docking_input(frame).reshape(INPUT_HEIGHT, INPUT_WIDTH))
+    expected = np.zeros((INPUT_HEIGHT, INPUT_WIDTH), np.float32)
+    expected[2:6, 10:16] = 1.0
+    for image in inputs:
+        np.testing.assert_allclose(image, expected, atol=1e-6)
+
+
+def test_crop_removes_red_outside_the_region_of_interest():
+    frame = _frame()
+    top, bottom, _, _ = roi_box(120, 160)
+    assert (top, bottom) == (round(ROI[0] * 120), round(ROI[1] * 120))
+    frame[:top] = LANDMARK_RED
+    frame[bottom:] = LANDMARK_RED
+    assert docking_input(frame).sum() == 0.0
+    frame[top] = LANDMARK_RED
+    assert docking_input(frame)[:INPUT_WIDTH].sum() > 0.0
+
+
+def test_threshold_keeps_landmark_red_and_rejects_reddish_distractors():
+    swatches = np.array([[LANDMARK_RED, SHADED_RED] + DISTRACTORS], np.uint8)
+    mask = red_mask(swatches)[0]
+    assert list(mask) == [255, 255] + [0] * len(DISTRACTORS)
+    frame = _frame()
+    top, bottom, _, _ = roi_box(120, 160)
+    for k, colour in enumerate(DISTRACTORS):
+        frame[top:bottom, 20 * k:20 * k + 20] = colour
+    assert docking_input(frame).sum() == 0.0
+
+
+def test_partial_cells_give_grey_levels():
+    frame = _frame()
+    top, _, _, _ = roi_box(120, 160)
+    frame[top:top + 6, 0:2] = LANDMARK_RED  # 2 of the 5 columns of cell (0, 0)
+    vector = docking_input(frame).reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    assert vector[0, 0] == pytest.approx(0.4, abs=0.01)
+    assert vector.sum() == pytest.approx(0.4, abs=0.01)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros((120, 160, 3), np.float32),
+        np.zeros((120, 160), np.uint8),
+        np.zeros((120, 160, 4), np.uint8),
+        np.zeros((12, 20, 3), np.uint8),
+        [[[0, 0, 0]]],
+    ],
+)
+def test_bad_frames_raise_value_error(bad):
+    with pytest.raises(ValueError):
+        docking_input(bad)
