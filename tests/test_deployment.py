@@ -1,0 +1,33 @@
+"""docker-compose.yml parses, pins the router to our Zenoh version, and runs real enact commands."""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+from pathlib import Path
+
+import typer
+import yaml
+
+from services.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_compose_file_runs_real_enact_subcommands():
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    services = compose["services"]
+    assert set(services) == {"zenoh", "sim", "agent", "api"}
+    assert services["zenoh"]["image"] == f"eclipse/zenoh:{version('eclipse-zenoh')}"
+    cli = typer.main.get_command(app)
+    for name in ("sim", "agent", "api"):
+        command = services[name]["command"]
+        assert command[:2] == ["enact", name]
+        sub = cli.commands[command[1]]
+        context = sub.make_context(command[1], list(command[2:]))  # raises on an unknown option
+        assert context.params["mode"] == "client" and context.params["connect"] == ["tcp/zenoh:7447"]
+    assert services["sim"].get("build") == "."
+    assert (ROOT / "Dockerfile").exists()
+
+
+def test_dockerfile_pins_torch():
+    assert "torch==2.13.0" in (ROOT / "Dockerfile").read_text()
