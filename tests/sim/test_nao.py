@@ -209,3 +209,16 @@ def test_camera_pose_and_frames(client):
         nao.camera_frame("CameraLeft")
     with pytest.raises(ValueError):
         nao.camera_frame(width=0)
+
+
+def test_free_base_stands_on_its_feet(client):
+    plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
+    p.createMultiBody(0, plane, physicsClientId=client)
+    nao = Nao(client, fixed_base=False)
+    for _ in range(480):  # 2 s at 240 Hz
+        p.stepSimulation(physicsClientId=client)
+    position, orientation = nao.link_pose("torso")
+    roll, pitch, _ = p.getEulerFromQuaternion(orientation)
+    assert position[2] == pytest.approx(0.33301, abs=0.005)
+    assert abs(roll) < 0.05 and abs(pitch) < 0.05
+    assert nao.link_pose("l_sole")[0][2] == pytest.approx(0.0, abs=0.005)
