@@ -31,6 +31,7 @@ CheckpointDir = Annotated[Optional[Path], typer.Option("--checkpoint-dir", help=
 def _settings(**overrides: object) -> Settings:
     settings = Settings().with_overrides(**overrides)
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per progress poll is noise
     return settings
 
 
