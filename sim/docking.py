@@ -265,3 +265,24 @@ class DockingEnv(gym.Env):
             "difficulty": self.difficulty,
             "steps": self._steps,
         }
+
+
+def benchmark(steps: int = 2000, seed: int = 0, scenario: str = "complex") -> dict:
+    """Random-policy steps per second (wall clock and process CPU time), resets included."""
+    import time
+
+    env = DockingEnv(scenario=scenario)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    wall, cpu = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+        if terminated or truncated:
+            env.reset()
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    env.close()
+    return {"steps": steps, "steps_per_s_wall": steps / wall, "steps_per_s_cpu": steps / cpu}
+
+
+if __name__ == "__main__":  # nice -n 10 .venv/bin/python -m sim.docking
+    print(benchmark())
