@@ -246,6 +246,8 @@ class AgentService:
         if source is not None:
             record = self._load_checkpoint(task, source["id"])
             task.steps, task.episodes = int(record.get("step", 0)), int(record.get("episodes", 0))
+        if body.get("learning") is False:
+            task.learner.learning = False
         self.tasks[task_id] = task
         self.by_robot[robot] = task
         self._publishers[robot] = self.session.declare_publisher(wire.motor_key(robot))

@@ -25,6 +25,7 @@ class TaskCreate(BaseModel):
     mode: Literal["lockstep", "realtime"] | None = None
     checkpoint_id: Annotated[str, Field(max_length=128)] | None = None
     resume: Literal["latest"] | None = None
+    learning: bool = True  # False: start frozen, e.g. to evaluate a restored checkpoint
 
 
 class Restore(BaseModel):

@@ -1,0 +1,114 @@
+"""`enact experiment docking-service`: the docking experiment through the running services.
+
+The same protocol as `enact experiment docking`, but nothing is called in-process: the embedded
+stack (simulator, agent and control plane, each with its own Zenoh session) runs, and this
+command only talks HTTP to it, as a researcher's script would.
+
+1. POST /tasks (docking, lockstep simulator) and let it learn for `train_trials` episodes;
+   for the complex scenario the start region grows over the first half, as in-process;
+2. POST /tasks/{id}/stop (learning off, test policy) and count successes over `test_trials`;
+3. checkpoint, create a second task on a fresh robot from that checkpoint with learning off, and
+   count its successes over `test_trials`: a restored agent must do as well with no training.
+
+Writes results/docking-service-<scenario>.json.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+
+
+def _count(client, task_id: str, trials: int, timeout: float) -> dict[str, Any]:
+    """Successes over the next `trials` finished episodes (after the one in progress ends)."""
+    def state() -> dict[str, Any]:
+        return client.get(f"/tasks/{task_id}").json()
+
+    deadline = time.monotonic() + timeout
+    first = state()
+    while (now := state())["episodes"] == first["episodes"]:  # let the episode in progress finish
+        if time.monotonic() > deadline:
+            raise TimeoutError("no episode finished")
+        time.sleep(0.05)
+    base = now
+    while (now := state())["episodes"] < base["episodes"] + trials:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"only {now['episodes'] - base['episodes']} of {trials} test episodes finished")
+        time.sleep(0.1)
+    episodes = now["episodes"] - base["episodes"]
+    successes = now["successes"] - base["successes"]
+    return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes}
+
+
+def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
+                        turn_actions: bool = False) -> dict[str, Any]:
+    import httpx
+
+    from services.bus import free_tcp_port
+    from services.settings import Settings
+    from services.stack import Stack
+
+    checkpoint_dir = out / "checkpoints-docking-service"
+    settings = Settings(api_port=free_tcp_port(), checkpoint_dir=checkpoint_dir, zenoh_connect=[], zenoh_listen=[])
+    started = time.monotonic()
+    stack = Stack(settings).start()
+    try:
+        with httpx.Client(base_url=stack.base_url, timeout=60) as client:
+            params = {"scenario": scenario, "turn_actions": turn_actions}
+            if scenario == "complex":
+                params["curriculum_trials"] = max(1, train_trials // 2)
+            response = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-train", "params": params,
+                                                   "seed": seed})
+            response.raise_for_status()
+            task = response.json()
+            timeout = 60.0 + 5.0 * (train_trials + 2 * test_trials)
+            while client.get(f"/tasks/{task['id']}").json()["episodes"] < train_trials:
+                if time.monotonic() - started > timeout:
+                    raise TimeoutError("training did not finish")
+                time.sleep(0.2)
+            trained = client.post(f"/tasks/{task['id']}/stop").json()
+            test = _count(client, task["id"], test_trials, timeout)
+            record = client.post(f"/tasks/{task['id']}/checkpoints").json()
+            # the fresh robot's world starts at full difficulty: no curriculum for a test
+            restored_task = client.post("/tasks", json={
+                "kind": "docking", "robot_id": "nao-restored", "checkpoint_id": record["id"],
+                "params": {**trained["params"], "curriculum_trials": 0}, "learning": False,
+                "seed": seed + 1}).json()
+            restored = _count(client, restored_task["id"], test_trials, timeout)
+    finally:
+        stack.close(checkpoint=False)
+    result = {
+        "scenario": scenario, "turn_actions": turn_actions, "seed": seed,
+        "train_trials": trained["episodes"], "train_steps": trained["steps"],
+        "test_trials": test["episodes"], "test_success_rate": test["success_rate"],
+        "restored_test_trials": restored["episodes"], "restored_success_rate": restored["success_rate"],
+        "checkpoint_id": record["id"], "wall_seconds": time.monotonic() - started,
+        "path": "HTTP -> control plane -> Zenoh -> agent service <-> simulator service (lockstep)",
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    suffix = "-turns" if turn_actions else ""
+    (out / f"docking-service-{scenario}{suffix}.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def register(groups) -> None:
+    @groups.experiment.command("docking-service")
+    def docking_service(
+        scenario: str = typer.Option("simple", help="simple or complex"),
+        train_trials: int = typer.Option(None, help="default: simple 300, complex 2000"),
+        test_trials: int = typer.Option(None, help="default: simple 200, complex 725"),
+        turn_actions: bool = typer.Option(False, help="add turn-left / turn-right"),
+        seed: int = typer.Option(0),
+        out: Path = typer.Option(Path("results")),
+    ) -> None:
+        """Docking through the services (HTTP + Zenoh), with a checkpoint-restore check."""
+        if scenario not in ("simple", "complex"):
+            raise typer.BadParameter("scenario must be simple or complex")
+        train = train_trials if train_trials is not None else (300 if scenario == "simple" else 2000)
+        test = test_trials if test_trials is not None else (200 if scenario == "simple" else 725)
+        result = run_docking_service(scenario, train, test, seed, out, turn_actions)
+        typer.echo(json.dumps(result, indent=2))
