@@ -210,3 +210,28 @@ def test_reddish_furniture_does_not_pass_the_threshold(quiet_env):
         assert reddish.mean() > 0.1, "the distractor should fill much of the view"
         assert obs.sum() == 0.0
         assert not env._info()["in_view"]
+
+
+def _leading_lights_policy(obs: np.ndarray) -> int:
+    """Hand-made vision-only controller: line the rear sign up over the front one, then walk on."""
+    image = obs.reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    if image[:4].sum() < 0.05 or image[4:].sum() < 0.05:
+        return FORWARD  # too far to see both signs: get closer
+    offset = _rear_minus_front_column(obs)
+    return RIGHT if offset < -0.35 else LEFT if offset > 0.35 else FORWARD
+
+
+def test_the_camera_input_alone_is_enough_to_dock_with_noise():
+    env = DockingEnv(scenario="complex")  # default step noise, difficulty 1
+    obs, _ = env.reset(seed=11)
+    successes = 0
+    for episode in range(20):
+        if episode:
+            obs, _ = env.reset()
+        for _ in range(25):
+            obs, _, terminated, truncated, _ = env.step(_leading_lights_policy(obs))
+            if terminated or truncated:
+                break
+        successes += int(terminated)
+    env.close()
+    assert successes >= 18
