@@ -33,6 +33,7 @@ class RNNPBConfig:
     n_pb: int = 2
     adaptive: bool = True  # False: the classical RNNPB (constant rates)
     convergence_mse: float = 1e-6  # storage stops once the training MSE falls below this
+    closed_loop_training: bool = False  # beyond the thesis: train on the fed-back outputs (training.py)
     # Modified resilient propagation, Eq. 5.4-5.6
     eta_initial: float = 0.01
     eta_min: float = 1e-12

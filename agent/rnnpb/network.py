@@ -109,10 +109,11 @@ def init_params(layout: ParamLayout, n_networks: int, init_scale: float, rng: np
 class ForwardPass:
     """Everything the backward pass needs."""
 
-    inputs: np.ndarray  # (S, L, I)
+    inputs: np.ndarray  # (S, L, I) given inputs, or (N, S, L, I) fed-back outputs in closed loop
     pb: np.ndarray  # (N, S, B)
     hidden: np.ndarray  # (N, S, L, H)
     outputs: np.ndarray  # (N, S, L, I)
+    closed_loop: bool = False  # inputs[t + 1] is outputs[t]: BPTT also runs through the feedback
 
 
 def forward(layout: ParamLayout, params: np.ndarray, inputs: np.ndarray, pb: np.ndarray) -> ForwardPass:
@@ -133,6 +134,27 @@ def forward(layout: ParamLayout, params: np.ndarray, inputs: np.ndarray, pb: np.
     return ForwardPass(inputs=inputs, pb=pb, hidden=hidden, outputs=outputs)
 
 
+def forward_closed_loop(
+    layout: ParamLayout, params: np.ndarray, first_input: np.ndarray, pb: np.ndarray, steps: int
+) -> ForwardPass:
+    """Closed-loop pass (Sec. 5.2.2) kept for training: only x_0 (S, I) is given, y_t is x_{t+1}."""
+    w = layout.unpack(params)
+    n, s, _ = pb.shape
+    inputs = np.empty((n, s, steps, layout.n_input))
+    hidden = np.empty((n, s, steps, layout.n_hidden))
+    outputs = np.empty((n, s, steps, layout.n_input))
+    bias = np.matmul(pb, w["w_pb"].transpose(0, 2, 1)) + w["b_h"][:, None, :]
+    w_in_t, w_ctx_t, w_out_t = (w[k].transpose(0, 2, 1) for k in ("w_in", "w_ctx", "w_out"))
+    x = np.broadcast_to(first_input, (n, s, layout.n_input))
+    h = np.zeros((n, s, layout.n_hidden))
+    for t in range(steps):
+        inputs[:, :, t] = x
+        h = activation(np.matmul(x, w_in_t) + np.matmul(h, w_ctx_t) + bias)
+        x = activation(np.matmul(h, w_out_t) + w["b_out"][:, None, :])
+        hidden[:, :, t], outputs[:, :, t] = h, x
+    return ForwardPass(inputs=inputs, pb=pb, hidden=hidden, outputs=outputs, closed_loop=True)
+
+
 def backward(
     layout: ParamLayout, params: np.ndarray, fp: ForwardPass, targets: np.ndarray, weights: bool = True
 ) -> tuple[np.ndarray | None, np.ndarray]:
@@ -144,16 +166,29 @@ def backward(
     """
     w = layout.unpack(params)
     n, s, steps, h_units = fp.hidden.shape
-    delta_out = (fp.outputs - targets[None]) * activation_slope(fp.outputs)  # (N, S, L, I)
-    from_output = np.matmul(delta_out, w["w_out"][:, None])  # (N, S, L, H)
+    output_slope = activation_slope(fp.outputs)
     hidden_slope = activation_slope(fp.hidden)
     delta_h = np.empty_like(fp.hidden)
     carry = np.zeros((n, s, h_units))  # dE/dh_t arriving through the context copy
     w_ctx = w["w_ctx"]
-    for t in range(steps - 1, -1, -1):
-        d = (from_output[:, :, t] + carry) * hidden_slope[:, :, t]
-        delta_h[:, :, t] = d
-        carry = np.matmul(d, w_ctx)
+    if not fp.closed_loop:
+        delta_out = (fp.outputs - targets[None]) * output_slope  # (N, S, L, I)
+        from_output = np.matmul(delta_out, w["w_out"][:, None])  # (N, S, L, H)
+        for t in range(steps - 1, -1, -1):
+            d = (from_output[:, :, t] + carry) * hidden_slope[:, :, t]
+            delta_h[:, :, t] = d
+            carry = np.matmul(d, w_ctx)
+    else:  # y_t also reaches the loss through x_{t+1} = y_t -> h_{t+1}
+        delta_out = np.empty_like(fp.outputs)
+        error = fp.outputs - targets[None]
+        fed_back = np.zeros((n, s, layout.n_input))  # dE/dx_{t+1}
+        w_in, w_out = w["w_in"], w["w_out"]
+        for t in range(steps - 1, -1, -1):
+            delta_out[:, :, t] = (error[:, :, t] + fed_back) * output_slope[:, :, t]
+            d = (np.matmul(delta_out[:, :, t], w_out) + carry) * hidden_slope[:, :, t]
+            delta_h[:, :, t] = d
+            carry = np.matmul(d, w_ctx)
+            fed_back = np.matmul(d, w_in)
     delta_h_sum = delta_h.sum(axis=2)  # (N, S, H): the PB is the same input at every step
     grad_pb = np.matmul(delta_h_sum, w["w_pb"])  # (N, S, B)
     if not weights:
@@ -163,7 +198,7 @@ def backward(
     flat_dh = delta_h.reshape(n, s * steps, h_units).transpose(0, 2, 1)  # (N, H, S*L)
     flat_do = delta_out.reshape(n, s * steps, -1).transpose(0, 2, 1)  # (N, I, S*L)
     grads = {
-        "w_in": np.matmul(flat_dh, np.broadcast_to(fp.inputs, (n, *fp.inputs.shape)).reshape(n, s * steps, -1)),
+        "w_in": np.matmul(flat_dh, np.broadcast_to(fp.inputs, (n, s, steps, layout.n_input)).reshape(n, s * steps, -1)),
         "w_pb": np.matmul(delta_h_sum.transpose(0, 2, 1), fp.pb),
         "w_ctx": np.matmul(flat_dh, previous_hidden.reshape(n, s * steps, h_units)),
         "b_h": flat_dh.sum(axis=2),

@@ -1,6 +1,10 @@
 """Storage mode (Sec. 5.2.1): BPTT with the modified Rprop of Eq. 5.4-5.6 and the adaptive PB rate
 of Eq. 5.3, or the classical RNNPB with constant rates. Batched over independent networks.
 
+With `config.closed_loop_training` the pass is run in closed loop (only x_0 given, y_t fed back
+as x_{t+1}, BPTT through the feedback): an option beyond the thesis, for long sequences whose
+open-loop-trained dynamics drift in retrieval.
+
 One *step* is one full-batch forward-backward pass over all training sequences, followed by one
 update of the weights and of every sequence's PB (the thesis's "epoch" of Eq. 5.1). A network
 stops at the first step whose training MSE (before its update) is below the convergence threshold;
@@ -14,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import RNNPBConfig
-from .network import ForwardPass, ParamLayout, activation, backward, forward, pb_delta, sequence_mse
+from .network import ForwardPass, ParamLayout, activation, backward, forward, forward_closed_loop, pb_delta, sequence_mse
 
 
 @dataclass
@@ -140,7 +144,10 @@ def train_ensemble(
 
     for step in range(max_steps + 1):
         pb = activation(r)  # Eq. 5.2
-        fp = forward(layout, w, inputs, pb)
+        if config.closed_loop_training:
+            fp = forward_closed_loop(layout, w, data[:, 0], pb, n_steps)
+        else:
+            fp = forward(layout, w, inputs, pb)
         mse = sequence_mse(fp, targets)
         final_mse[active] = mse
         if step % history_every == 0:
@@ -155,7 +162,8 @@ def train_ensemble(
             keep = ~done
             active, w, r, pb = active[keep], w[keep], r[keep], pb[keep]
             opt = OptimizerState(opt.eta[keep], opt.previous_grad[keep], opt.previous_step[keep])
-            fp = ForwardPass(fp.inputs, pb, fp.hidden[keep], fp.outputs[keep])
+            fp = ForwardPass(fp.inputs[keep] if fp.closed_loop else fp.inputs, pb, fp.hidden[keep],
+                             fp.outputs[keep], fp.closed_loop)
         grad, grad_pb = backward(layout, w, fp, targets)
         if config.adaptive:
             w += modified_rprop_step(config, grad, opt)

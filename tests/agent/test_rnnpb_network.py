@@ -12,6 +12,7 @@ from agent.rnnpb.network import (
     activation_slope,
     backward,
     forward,
+    forward_closed_loop,
     generate_closed_loop,
     init_params,
     pb_delta,
@@ -20,7 +21,7 @@ from agent.rnnpb.network import (
 torch.set_num_threads(1)
 
 
-def torch_loss(layout, params, inputs, targets, rho):
+def torch_loss(layout, params, inputs, targets, rho, closed_loop=False):
     """E = 1/2 sum (y - x_next)^2 of the RNNPB, written directly in torch for autograd."""
     f = lambda x: GAIN * torch.tanh(2.0 / 3.0 * x)  # noqa: E731
     loss = 0.0
@@ -28,9 +29,13 @@ def torch_loss(layout, params, inputs, targets, rho):
         w = {k: params[n, sl].reshape(layout.shapes[k]) for k, sl in layout.slices.items()}
         pb = f(rho[n])  # Eq. 5.2
         h = torch.zeros(inputs.shape[0], layout.n_hidden, dtype=torch.float64)
+        x = inputs[:, 0]
         for t in range(inputs.shape[1]):
-            h = f(inputs[:, t] @ w["w_in"].T + pb @ w["w_pb"].T + h @ w["w_ctx"].T + w["b_h"])
+            if not closed_loop:
+                x = inputs[:, t]
+            h = f(x @ w["w_in"].T + pb @ w["w_pb"].T + h @ w["w_ctx"].T + w["b_h"])
             y = f(h @ w["w_out"].T + w["b_out"])
+            x = y
             loss = loss + 0.5 * ((y - targets[:, t]) ** 2).sum()
     return loss
 
@@ -59,9 +64,27 @@ def test_bptt_matches_autograd(n_networks, n_seq, n_input, n_pb):
     none, grad_pb_only = backward(layout, params, fp, targets, weights=False)
     assert none is None
     np.testing.assert_allclose(grad_pb_only, grad_pb)
-    # The forward pass's loss equals the torch loss.
+    # The forward pass's loss equals the torch loss (open loop).
     ours = 0.5 * np.sum((fp.outputs - targets[None]) ** 2)
     assert ours == pytest.approx(loss.item(), rel=1e-12)
+
+
+@pytest.mark.parametrize("n_networks,n_seq,n_input,n_pb", [(1, 1, 1, 1), (2, 3, 2, 2)])
+def test_closed_loop_bptt_matches_autograd(n_networks, n_seq, n_input, n_pb):
+    rng = np.random.default_rng(11)
+    layout = ParamLayout(n_input, 5, n_pb)
+    params = init_params(layout, n_networks, 1.5, rng)
+    seqs = rng.uniform(-1, 1, size=(n_seq, 6, n_input))
+    rho = rng.normal(size=(n_networks, n_seq, n_pb))
+    fp = forward_closed_loop(layout, params, seqs[:, 0], activation(rho), 5)
+    np.testing.assert_allclose(fp.outputs, generate_closed_loop(layout, params, activation(rho), seqs[:, 0], 6)[:, :, 1:])
+    grad, grad_pb = backward(layout, params, fp, seqs[:, 1:])
+    p_t = torch.tensor(params, requires_grad=True)
+    rho_t = torch.tensor(rho, requires_grad=True)
+    loss = torch_loss(layout, p_t, torch.tensor(seqs[:, :-1]), torch.tensor(seqs[:, 1:]), rho_t, closed_loop=True)
+    loss.backward()
+    np.testing.assert_allclose(grad, p_t.grad.numpy(), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pb_delta(grad_pb, activation(rho)), -rho_t.grad.numpy(), rtol=1e-9, atol=1e-12)
 
 
 def test_activation_is_eq_5_7_and_slope_and_inverse_are_consistent():
