@@ -27,6 +27,7 @@ from sim.nao_model import (
     CAMERA_FAR,
     CAMERA_NEAR,
     CAMERA_VFOV_DEG,
+    HEAD_PITCH_LIMITS_BY_YAW,
     JOINT_SPECS,
     LINK_INERTIALS,
     SOLE_TO_TORSO,
@@ -126,20 +127,32 @@ class Nao:
     def set_joints(self, targets: Mapping[str, float], instant: bool = False) -> None:
         """Position targets, clipped to the joint limits, run with each joint's max torque and velocity.
 
-        `instant=True` also teleports the joints there (zero velocity). LHipYawPitch and
+        `instant=True` also teleports the joints there (zero velocity). HeadPitch is also clipped
+        to the range the real robot allows at the (commanded or current) HeadYaw. LHipYawPitch and
         RHipYawPitch are one motor: giving one sets both; giving both with different values is an error.
         """
-        targets = {name: float(value) for name, value in targets.items()}
+        if not isinstance(targets, Mapping):
+            raise ValueError(f"targets must be a mapping joint name -> angle, got {type(targets).__name__}")
+        checked: dict[str, float] = {}
         for name, value in targets.items():
             self._spec(name)
-            if not math.isfinite(value):
+            try:
+                checked[name] = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"target for {name} is not a number: {value!r}") from None
+            if not math.isfinite(checked[name]):
                 raise ValueError(f"target for {name} is not finite: {value}")
+        targets = checked
         left, right = _MIMIC_PAIR
         if left in targets and right in targets and abs(targets[left] - targets[right]) > 1e-9:
             raise ValueError("LHipYawPitch and RHipYawPitch are one motor on the Nao; give them the same value")
         if left in targets or right in targets:
             shared = targets.get(left, targets.get(right))
             targets[left] = targets[right] = shared
+        if "HeadPitch" in targets:
+            yaw = targets.get("HeadYaw", self.joints()["HeadYaw"])
+            low, high = self.head_pitch_limits(yaw)
+            targets["HeadPitch"] = min(max(targets["HeadPitch"], low), high)
         for name, value in targets.items():
             spec = self._specs[name]
             index = self._joint_index[name]
@@ -155,6 +168,13 @@ class Nao:
                 maxVelocity=spec.max_velocity,
                 physicsClientId=self.client,
             )
+
+    @staticmethod
+    def head_pitch_limits(head_yaw: float) -> tuple[float, float]:
+        """HeadPitch range allowed at this HeadYaw (the real robot's anti-collision table)."""
+        yaws, lows, highs = (np.array(column) for column in zip(*HEAD_PITCH_LIMITS_BY_YAW))
+        yaw = abs(float(head_yaw))
+        return float(np.interp(yaw, yaws, lows)), float(np.interp(yaw, yaws, highs))
 
     def joints(self) -> dict[str, float]:
         states = p.getJointStates(self.body_id, self._indices, physicsClientId=self.client)

@@ -67,6 +67,18 @@ JOINT_SPECS: tuple[JointSpec, ...] = (
     JointSpec("RAnkleRoll", "RAnklePitch", "r_ankle", (0, 0, 0), _X, -0.768992, 0.397761, 4.16174, 3.348),
 )
 
+# HeadPitch range as a function of |HeadYaw| (Aldebaran "H25 - Joints", reference Sec. 1): the
+# head must not hit the shoulders. |yaw| (rad), pitch min, pitch max; linear in between.
+HEAD_PITCH_LIMITS_BY_YAW: tuple[tuple[float, float, float], ...] = (
+    (0.0, -0.671951, 0.515047),
+    (0.486074, -0.671951, 0.422021),
+    (0.756077, -0.548033, 0.370010),
+    (0.903033, -0.479965, 0.330041),
+    (1.089958, -0.430049, 0.300022),
+    (1.526988, -0.330041, 0.200015),
+    (2.086017, -0.449073, 0.330041),
+)
+
 # Fixed frames (reference Sec. 1 and 3): name, parent, xyz, rpy. Camera pitch is about y,
 # positive looks down.
 FIXED_FRAMES: tuple[tuple[str, str, tuple[float, float, float], tuple[float, float, float]], ...] = (

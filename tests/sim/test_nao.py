@@ -128,6 +128,15 @@ def test_targets_are_clipped_and_checked(client):
     state = nao.joints()
     assert state["HeadYaw"] == pytest.approx(2.08567)
     assert state["RElbowRoll"] == pytest.approx(0.0349066)
+    # HeadPitch range shrinks with |HeadYaw| (table in the reference): at yaw 1.3 the top is ~0.25.
+    nao.set_joints({"HeadYaw": -1.3, "HeadPitch": 0.5}, instant=True)
+    low, high = nao.head_pitch_limits(-1.3)
+    assert high == pytest.approx(0.300022 + (0.200015 - 0.300022) * (1.3 - 1.089958) / (1.526988 - 1.089958))
+    assert low == pytest.approx(-0.430049 + (-0.330041 + 0.430049) * (1.3 - 1.089958) / (1.526988 - 1.089958))
+    assert nao.joints()["HeadPitch"] == pytest.approx(high)
+    nao.set_joints({"HeadPitch": -0.6}, instant=True)  # uses the current yaw
+    assert nao.joints()["HeadPitch"] == pytest.approx(low)
+    assert nao.head_pitch_limits(0.0) == pytest.approx((-0.671951, 0.515047))
     nao.set_joints({"LHipYawPitch": -0.4}, instant=True)
     assert nao.joints()["RHipYawPitch"] == pytest.approx(-0.4)
     with pytest.raises(ValueError, match="one motor"):
@@ -136,6 +145,10 @@ def test_targets_are_clipped_and_checked(client):
         nao.set_joints({"RKnee": 0.1})
     with pytest.raises(ValueError, match="not finite"):
         nao.set_joints({"HeadYaw": float("nan")})
+    with pytest.raises(ValueError, match="not a number"):
+        nao.set_joints({"HeadYaw": None})
+    with pytest.raises(ValueError, match="mapping"):
+        nao.set_joints([("HeadYaw", 0.1)])
     with pytest.raises(ValueError):
         nao.joint_limits("nope")
     with pytest.raises(ValueError):
