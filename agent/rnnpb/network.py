@@ -19,7 +19,9 @@ E = 1/2 * sum over sequences, time steps and outputs of (y_t - x_{t+1})^2.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -53,7 +55,7 @@ class ParamLayout:
     n_hidden: int
     n_pb: int
 
-    @property
+    @cached_property
     def shapes(self) -> dict[str, tuple[int, ...]]:
         i, h, b = self.n_input, self.n_hidden, self.n_pb
         return {
@@ -65,18 +67,18 @@ class ParamLayout:
             "b_out": (i,),
         }
 
-    @property
+    @cached_property
     def slices(self) -> dict[str, slice]:
         out, start = {}, 0
         for name, shape in self.shapes.items():
-            size = int(np.prod(shape))
+            size = math.prod(shape)
             out[name] = slice(start, start + size)
             start += size
         return out
 
-    @property
+    @cached_property
     def size(self) -> int:
-        return sum(int(np.prod(s)) for s in self.shapes.values())
+        return sum(math.prod(s) for s in self.shapes.values())
 
     def fan_in(self) -> np.ndarray:
         """Fan-in of the unit each parameter feeds, for LeCun-style initialisation."""
