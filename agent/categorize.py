@@ -15,15 +15,18 @@ A trial is a bi-modal series of T = 14 samples, one per movement of the motor se
   has to code eight classes: we give category k the target code -1 + 2k/7 (evenly spaced in
   [-1, 1]) and decode an output to the nearest code.
 
-`BrickClassifier` (below, in agent/brick_classifier.py's place: this module) wraps a trained RNNPB
-and its reference PBs as an `OnlineLearner` for the services.
+`BrickClassifier` (at the end) wraps a trained RNNPB and its reference PBs as an `OnlineLearner`
+for the services: it recognises online, as the samples of a trial arrive.
 """
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Mapping, Sequence
 
 import numpy as np
+
+from agent.base import StateDict, check_state_dict
 
 SERIES_LENGTH = 14  # Sec. 5.3.1: 14 sensor values per modality
 N_MODALITIES = 2  # vision, proprioception
@@ -169,3 +172,125 @@ def baseline_predictions(
     mlp.fit(x_train, label_codes(train_labels, classes))
     svc = SVC().fit(x_train, list(train_labels))
     return {"mlp": decode_codes(mlp.predict(x_test), classes), "svc": [str(s) for s in svc.predict(x_test)]}
+
+
+# --- The online classifier ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    """How the online classifier recognises.
+
+    online: recognise after every sample that arrives (on the prefix seen so far), continuing
+    from the PB the previous recognition ended at (Sec. 5.4.2: no re-initialisation), so that a
+    label is available before the trial ends; False recognises only the complete series.
+    min_samples: the first prefix recognised (2 = one input and one target).
+    """
+
+    online: bool = True
+    min_samples: int = 2
+    series_length: int = SERIES_LENGTH
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.min_samples <= self.series_length:
+            raise ValueError("need 2 <= min_samples <= series_length")
+
+
+class BrickClassifier:
+    """OnlineLearner: the trial's samples arrive one per step; the PB found by recognition is
+    classified by the nearest reference PB (the prototypes' PBs, or centroids).
+
+    Observations are (2,) arrays (vision, proprio). The reset observation (the holding pose before
+    the motor sequence, see sim/bricks.py) is not part of the series. The action is always 0: the
+    motor sequence is fixed. `learning` has no effect: the network was trained beforehand.
+    """
+
+    def __init__(self, network, references: Mapping[str, np.ndarray], config: ClassifierConfig | None = None):
+        if not references:
+            raise ValueError("the classifier needs at least one reference PB")
+        self.network = network
+        self.config = config or ClassifierConfig()
+        self.labels = tuple(references)
+        self.reference_pbs = np.stack([np.asarray(references[k], dtype=np.float64) for k in self.labels])
+        if self.reference_pbs.shape[1] != network.config.n_pb:
+            raise ValueError(f"reference PBs have {self.reference_pbs.shape[1]} values, the network {network.config.n_pb}")
+        self.learning = False
+        self._series: list[np.ndarray] | None = None
+        self.latest: dict[str, Any] | None = None  # the last (possibly partial) recognition
+        self.online_history: list[dict[str, Any]] = []  # one entry per recognised prefix of this trial
+
+    @property
+    def references(self) -> dict[str, np.ndarray]:
+        return {k: self.reference_pbs[i] for i, k in enumerate(self.labels)}
+
+    # -- OnlineLearner ----------------------------------------------------------------------
+    def begin_episode(self, obs: np.ndarray) -> int:
+        self._check_obs(obs)
+        self._series = []
+        self.online_history = []
+        return 0
+
+    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
+        if self._series is None:
+            raise RuntimeError("step() before begin_episode()")
+        self._series.append(self._check_obs(obs))
+        n = len(self._series)
+        complete = n >= self.config.series_length
+        if n >= self.config.min_samples and (self.config.online or complete):
+            answer = self._answer(np.stack(self._series[: self.config.series_length]), continuous=True)
+            answer["samples"] = n
+            answer["complete"] = complete
+            self.latest = answer
+            self.online_history.append(answer)
+        if terminated or truncated:
+            self._series = None
+            return None
+        return 0
+
+    def abort_episode(self) -> None:
+        self._series = None
+
+    def state_dict(self) -> StateDict:
+        state = {f"rnnpb.{k}": v for k, v in self.network.state_dict().items()}
+        state["reference_pbs"] = self.reference_pbs.copy()
+        return state
+
+    def load_state_dict(self, state: StateDict) -> None:
+        net_state = {k[len("rnnpb."):]: v for k, v in state.items() if k.startswith("rnnpb.")}
+        if "reference_pbs" not in state:
+            raise ValueError("state keys differ: missing ['reference_pbs']")
+        check_state_dict({"reference_pbs": self.reference_pbs}, {"reference_pbs": state["reference_pbs"]})
+        self.network.load_state_dict(net_state)
+        self.reference_pbs = np.array(state["reference_pbs"], dtype=np.float64)
+
+    def hyperparameters(self) -> dict[str, Any]:
+        return {"classifier": asdict(self.config), "labels": list(self.labels), "rnnpb": self.network.hyperparameters()}
+
+    # -- classification -----------------------------------------------------------------------
+    def classify(self, series) -> dict[str, Any]:
+        """Label of a complete trial, recognised independently from PB = 0 (reproducible; the
+        online state is left alone). Raises ValueError for a malformed series."""
+        return self._answer(check_series(series, self.config.series_length), continuous=False)
+
+    def _answer(self, series: np.ndarray, continuous: bool) -> dict[str, Any]:
+        if continuous:
+            rec = self.network.recognize(series)
+            pb, steps, converged = rec.pb, rec.steps, rec.converged
+        else:
+            batch = self.network.recognize_many(series[None])
+            pb, steps, converged = batch.pb[0], int(batch.steps[0]), bool(batch.converged[0])
+        label, distances = nearest_label(pb, self.references)
+        return {
+            "label": label,
+            "pb": [float(v) for v in pb],
+            "distances": distances,
+            "recognition_steps": int(steps),
+            "converged": bool(converged),
+        }
+
+    @staticmethod
+    def _check_obs(obs: np.ndarray) -> np.ndarray:
+        arr = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if arr.shape != (N_MODALITIES,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"an observation is (vision, proprio), finite; got {np.asarray(obs).tolist()}")
+        return arr

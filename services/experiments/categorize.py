@@ -1,0 +1,345 @@
+"""`enact dataset bricks` and `enact experiment categorize --exp 1|2|3` (thesis Sec. 5.3-5.4, Ch. 6).
+
+dataset bricks: records `--trials-per-category` (10) trials of each of the eight bricks with the
+PyBullet Nao (sim/bricks.py) to an .npz file (format in docs/bricks.md). Trial i is seeded with
+seed * 1_000_000 + i, so a data set is reproducible from its seed.
+
+experiment categorize (reads the data set, records it first if the file is missing):
+* --exp 1 (Sec. 5.4.2): the RNNPB stores the eight prototypes (convergence 1e-6); each of the 80
+  single trials is recognised (independently, from PB = 0) and labelled by the nearest prototype
+  PB. Side by side: the thesis's MLP 28-14-1 and SVC (default parameters), trained on the
+  prototypes. Retrieval (Fig. 5.12 left), recognition of the prototypes fed consecutively
+  (Fig. 5.13), Ch. 6 de-noising of the 80 trials and imagery of every label. Writes the trained
+  classifier for the `categorization` task kind.
+* --exp 2 (Sec. 5.4.3): the RNNPB stores only the light circle and the heavy triangle
+  (convergence 1e-5); all 80 trials are recognised, the centroid of each category's PBs is
+  formed and every trial is labelled by the nearest centroid. Generation of the heavy star from
+  its centroid PB (Fig. 5.12 right).
+* --exp 3 (Sec. 5.4.4): the network of Exp. 2; uniform noise U(-a, a) of increasing a is added to
+  the vision of the two trained prototypes only, or to both modalities; the PBs of the noisy
+  series, their linear separability and the de-noised series.
+
+Figures go next to the JSON as PNG; see services/experiments/categorize_figures.py.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+DEFAULT_DATASET = Path("results/bricks-dataset.npz")
+DATASET_FORMAT = "enact-bricks-v1"
+EXP2_TRAINED = ("light-circle", "heavy-triangle")
+NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
+
+
+# ----------------------------------------------------------------------------------- data set
+
+
+def record_dataset(trials_per_category: int = 10, seed: int = 0, echo=None) -> dict[str, np.ndarray]:
+    """Record trials_per_category trials of each brick; returns the arrays of the .npz file."""
+    from dataclasses import asdict
+
+    from sim.brick_shapes import LABELS, Brick
+    from sim.bricks import BrickEnv, record_trial
+    from sim.brick_vision import HU_HIGH, HU_LOW
+    from sim.bricks import TORQUE_HIGH, TORQUE_LOW
+
+    if not 1 <= trials_per_category <= 1000:
+        raise ValueError("trials_per_category must be within 1..1000")
+    env = BrickEnv()
+    start = time.perf_counter()
+    rows: dict[str, list] = {k: [] for k in ("series", "labels", "shapes", "weights", "hu1", "torque", "trial_seeds")}
+    try:
+        for label in LABELS:
+            brick = Brick.from_label(label)
+            for _ in range(trials_per_category):
+                trial_seed = seed * 1_000_000 + len(rows["labels"])
+                trial = record_trial(env, label, seed=trial_seed)
+                for key, value in (("series", trial["series"]), ("labels", label), ("shapes", brick.shape),
+                                   ("weights", brick.weight), ("hu1", trial["hu1"]), ("torque", trial["torque"]),
+                                   ("trial_seeds", trial_seed)):
+                    rows[key].append(value)
+            if echo:
+                echo(f"  {label}: {trials_per_category} trials, {time.perf_counter() - start:.1f} s so far")
+        wall, steps = time.perf_counter() - start, env.physics_steps
+        meta = {
+            "format": DATASET_FORMAT, "seed": seed, "trials_per_category": trials_per_category,
+            "trial_config": asdict(env.config), "physics_steps": steps, "wall_seconds": wall,
+            "scaling": {"hu_low": HU_LOW, "hu_high": HU_HIGH, "torque_low": TORQUE_LOW, "torque_high": TORQUE_HIGH},
+        }
+    finally:
+        env.close()
+    data = {k: np.asarray(v) for k, v in rows.items()}
+    data["series"] = data["series"].astype(np.float32)
+    data["meta"] = np.asarray(json.dumps(meta))
+    return data
+
+
+def save_dataset(path: Path, data: dict[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **data)
+
+
+def load_dataset(path: Path) -> dict[str, Any]:
+    """The arrays of a data set file, with `meta` decoded; ValueError if it is not one."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            data = {k: archive[k] for k in archive.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read brick data set {str(path)!r}: {exc}") from None
+    missing = {"series", "labels", "shapes", "weights", "meta"} - set(data)
+    if missing:
+        raise ValueError(f"{str(path)!r} is not a brick data set: missing {sorted(missing)}")
+    data["meta"] = json.loads(str(data["meta"]))
+    if data["meta"].get("format") != DATASET_FORMAT or data["series"].ndim != 3 or data["series"].shape[1:] != (14, 2):
+        raise ValueError(f"{str(path)!r} is not a {DATASET_FORMAT} data set")
+    data["series"] = data["series"].astype(np.float64)
+    for key in ("labels", "shapes", "weights"):
+        data[key] = data[key].astype(str)
+    return data
+
+
+def _dataset(path: Path, seed: int, echo) -> dict[str, Any]:
+    if not path.exists():
+        echo(f"{path} not found: recording it (10 trials per brick, seed {seed})")
+        save_dataset(path, record_dataset(10, seed, echo))
+    return load_dataset(path)
+
+
+# ----------------------------------------------------------------------------------- experiments
+
+
+def _network(convergence: float, seed: int):
+    from agent.rnnpb import RNNPB, RNNPBConfig
+
+    return RNNPB(RNNPBConfig(convergence_mse=convergence), seed=seed)
+
+
+def _prototypes(data) -> tuple[list[str], np.ndarray]:
+    from agent.categorize import make_prototypes
+    from sim.brick_shapes import LABELS
+
+    protos = make_prototypes(data["series"], data["shapes"], data["weights"])
+    labels = [k for k in LABELS if k in protos]
+    return labels, np.stack([protos[k] for k in labels])
+
+
+def _train(net, sequences: np.ndarray, max_epochs: int) -> dict[str, Any]:
+    start = time.perf_counter()
+    result = net.train(sequences, max_epochs=max_epochs, history_every=10)
+    return {"result": result, "summary": {
+        "epochs": result.steps, "converged": result.converged, "final_mse": float(result.final_mse.mean()),
+        "convergence_mse": net.config.convergence_mse, "max_epochs": max_epochs,
+        "wall_seconds": time.perf_counter() - start}}
+
+
+def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    start = time.perf_counter()
+    batch = net.recognize_many(series)
+    return batch.pb, batch.steps, time.perf_counter() - start
+
+
+def _mse(a, b) -> float:
+    return float(np.mean((np.asarray(a) - np.asarray(b)) ** 2))
+
+
+def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
+    from agent.categorize import BrickClassifier, baseline_predictions, classify_nearest, error_rate
+    from services.experiments import categorize_figures as figs
+    from services.tasks.categorization import save_classifier
+
+    labels, protos = _prototypes(data)
+    net = _network(1e-6, seed)
+    training = _train(net, protos, max_epochs)
+    references = dict(zip(labels, net.stored_pb))
+    pbs, steps, rec_wall = _recognise(net, data["series"])
+    predicted = classify_nearest(pbs, references)
+    baselines = baseline_predictions(protos, labels, data["series"], seed)
+    # Fig. 5.13: the prototypes fed one after the other, PB carried over (continuous recognition)
+    net.reset_recognition()
+    continuous = [net.recognize(p) for p in protos]
+    # Ch. 6: de-noising of every single trial, imagery of every label
+    denoised = [net.denoise(s) for s in data["series"]]
+    proto_of = {k: protos[i] for i, k in enumerate(labels)}
+    imagery = {k: net.imagine(references[k], 14) for k in labels}
+    star = labels.index("heavy-star")
+    retrieved = net.retrieve(star, 14)
+    save_classifier(out / "categorize-classifier.safetensors", BrickClassifier(net, references))
+    wrong = [i for i, (p, t) in enumerate(zip(predicted, data["labels"])) if p != t]
+    figs.pb_space(out / "categorize-exp1-pb-space.png", "Exp. 1: all eight prototypes trained (Fig. 5.11)",
+                  pbs, data["labels"], predicted, references)
+    figs.retrieval(out / "categorize-exp1-retrieval.png", "Retrieval of the heavy star (Fig. 5.12 left)",
+                   protos[star], retrieved)
+    figs.recognition(out / "categorize-exp1-recognition.png", labels, continuous)
+    figs.prototypes(out / "categorize-prototypes.png", data, labels, protos)
+    return {
+        "experiment": 1, "n_trials": len(predicted), "labels": labels, "training": training["summary"],
+        "error_rate": error_rate(predicted, data["labels"]),
+        "mlp_error_rate": error_rate(baselines["mlp"], data["labels"]),
+        "svc_error_rate": error_rate(baselines["svc"], data["labels"]),
+        "misclassified": [{"trial": i, "true": str(data["labels"][i]), "predicted": predicted[i]} for i in wrong],
+        "prototype_pbs": {k: [float(v) for v in references[k]] for k in labels},
+        "recognition_steps_mean": float(np.mean(steps)), "recognition_steps_max": int(np.max(steps)),
+        "recognition_wall_seconds": rec_wall,
+        "continuous_recognition_steps": [r.steps for r in continuous],
+        "retrieval_mse_heavy_star": _mse(retrieved, protos[star]),
+        "imagery_mse": {k: _mse(imagery[k], proto_of[k]) for k in labels},
+        "denoise_accuracy": float(np.mean([labels[d.index] == t for d, t in zip(denoised, data["labels"])])),
+        "denoise_mse_noisy": float(np.mean([_mse(s, proto_of[t]) for s, t in zip(data["series"], data["labels"])])),
+        "denoise_mse_clean": float(np.mean([_mse(d.sequence, proto_of[t]) for d, t in zip(denoised, data["labels"])])),
+        "trial_pbs": pbs.tolist(), "trial_labels": data["labels"].tolist(), "predicted": predicted,
+        "thesis": {"error_rate": 0.05, "mlp_error_rate": 0.468, "svc_error_rate": 0.0},
+    }
+
+
+def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = True):
+    """Train (or load) the network of Exp. 2 on the light circle and heavy triangle prototypes."""
+    from safetensors.numpy import load_file, save_file
+
+    labels, protos = _prototypes(data)
+    trained = np.stack([protos[labels.index(k)] for k in EXP2_TRAINED])
+    net = _network(1e-5, seed)
+    path = out / "categorize-exp2-network.safetensors"
+    if not retrain and path.exists():
+        net.load_state_dict(load_file(str(path)))
+        return net, None, labels, protos
+    training = _train(net, trained, max_epochs)
+    save_file({k: np.ascontiguousarray(v) for k, v in net.state_dict().items()}, str(path))
+    return net, training["summary"], labels, protos
+
+
+def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
+    from agent.categorize import centroids, classify_nearest, error_rate
+    from services.experiments import categorize_figures as figs
+
+    net, training, labels, protos = _exp2_network(data, seed, max_epochs, out)
+    pbs, steps, rec_wall = _recognise(net, data["series"])
+    true = data["labels"]
+    trained_refs = dict(zip(EXP2_TRAINED, net.stored_pb))
+    two = np.isin(true, EXP2_TRAINED)
+    two_error = error_rate(classify_nearest(pbs[two], trained_refs), true[two])
+    centres = centroids(pbs, true)
+    predicted = classify_nearest(pbs, centres)
+    # Beyond the thesis: leave-one-out centroids (a trial does not pull its own centre)
+    loo = []
+    for i in range(len(true)):
+        keep = np.arange(len(true)) != i
+        loo.append(classify_nearest(pbs[i:i + 1], centroids(pbs[keep], true[keep]))[0])
+    star = labels.index("heavy-star")
+    generated = net.generate(centres["heavy-star"], 14, protos[star][0])
+    figs.pb_space(out / "categorize-exp2-pb-space.png",
+                  "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
+                  pbs, true, predicted, trained_refs, centres=centres)
+    figs.retrieval(out / "categorize-exp2-generation.png",
+                   "Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)", protos[star], generated)
+    wrong = [i for i, (p, t) in enumerate(zip(predicted, true)) if p != t]
+    return {
+        "experiment": 2, "trained": list(EXP2_TRAINED), "training": training,
+        "trained_pb_distance": float(np.linalg.norm(net.stored_pb[0] - net.stored_pb[1])),
+        "trained_categories_error_rate": two_error,
+        "error_rate": error_rate(predicted, true),
+        "leave_one_out_error_rate": error_rate(loo, true),
+        "misclassified": [{"trial": i, "true": str(true[i]), "predicted": predicted[i]} for i in wrong],
+        "centroids": {k: [float(v) for v in c] for k, c in centres.items()},
+        "recognition_steps_mean": float(np.mean(steps)), "recognition_wall_seconds": rec_wall,
+        "generation_mse_heavy_star": _mse(generated, protos[star]),
+        "trial_pbs": pbs.tolist(), "trial_labels": true.tolist(), "predicted": predicted,
+        "thesis": {"error_rate": 0.025, "trained_pb_distance": 1.39, "exp1_pb_distance": 1.35},
+    }
+
+
+def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> dict[str, Any]:
+    from sklearn.svm import SVC
+
+    from agent.categorize import classify_nearest
+    from services.experiments import categorize_figures as figs
+
+    net, training, labels, protos = _exp2_network(data, seed, max_epochs, out, retrain=False)
+    rng = np.random.default_rng(seed)
+    clean = {k: protos[labels.index(k)] for k in EXP2_TRAINED}
+    refs = dict(zip(EXP2_TRAINED, net.stored_pb))
+    conditions: dict[str, Any] = {}
+    for condition, channels in (("vision", [0]), ("both", [0, 1])):
+        levels = []
+        for level in NOISE_LEVELS:
+            noisy, names = [], []
+            for name in EXP2_TRAINED:
+                for _ in range(repeats):
+                    seq = clean[name].copy()
+                    seq[:, channels] += rng.uniform(-level, level, size=(14, len(channels)))
+                    noisy.append(seq)
+                    names.append(name)
+            noisy = np.stack(noisy)
+            pbs = net.recognize_many(noisy).pb
+            y = np.array([EXP2_TRAINED.index(n) for n in names])
+            separable = SVC(kernel="linear", C=1e6).fit(pbs, y).score(pbs, y)
+            nearest = np.mean(np.array(classify_nearest(pbs, refs)) == np.array(names))
+            denoised = [net.denoise(s) for s in noisy]
+            levels.append({
+                "level": level, "pbs": pbs.tolist(), "labels": names,
+                "linear_separability": float(separable), "nearest_pb_accuracy": float(nearest),
+                "mean_distance_to_trained_pb": float(np.mean([np.linalg.norm(p - refs[n]) for p, n in zip(pbs, names)])),
+                "denoise_accuracy": float(np.mean([EXP2_TRAINED[d.index] == n for d, n in zip(denoised, names)])),
+                "mse_noisy": float(np.mean([_mse(s, clean[n]) for s, n in zip(noisy, names)])),
+                "mse_denoised": float(np.mean([_mse(d.sequence, clean[n]) for d, n in zip(denoised, names)])),
+            })
+        conditions[condition] = levels
+        figure = "5.15" if condition == "vision" else "5.16"
+        figs.noise(out / f"categorize-exp3-noise-{condition}.png",
+                   f"Noise on {'vision only' if condition == 'vision' else 'both modalities'} (Fig. {figure})",
+                   levels, refs)
+    return {"experiment": 3, "trained": list(EXP2_TRAINED), "noise_levels": list(NOISE_LEVELS),
+            "repeats": repeats, "conditions": conditions, "training": training}
+
+
+def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=print) -> dict[str, Any]:
+    import torch  # noqa: F401  (sklearn/torch threads: keep to one core on the shared machine)
+
+    torch.set_num_threads(1)
+    if exp not in (1, 2, 3):
+        raise ValueError("--exp must be 1, 2 or 3")
+    out.mkdir(parents=True, exist_ok=True)
+    data = _dataset(dataset, seed, echo)
+    start = time.perf_counter()
+    runner = {1: run_exp1, 2: run_exp2, 3: run_exp3}[exp]
+    result = runner(data, seed, max_epochs, out)
+    result.update({"seed": seed, "dataset": str(dataset), "dataset_meta": data["meta"],
+                   "wall_seconds": time.perf_counter() - start})
+    path = out / f"categorize-exp{exp}.json"
+    path.write_text(json.dumps(result, indent=1))
+    echo(f"wrote {path}")
+    return result
+
+
+def register(groups) -> None:
+    @groups.dataset.command("bricks")
+    def dataset_bricks(
+        trials_per_category: int = typer.Option(10, help="trials of each of the 8 bricks"),
+        seed: int = typer.Option(0, help="seeds trial i with seed * 1e6 + i"),
+        out: Path = typer.Option(DEFAULT_DATASET, help="the .npz file to write"),
+    ) -> None:
+        """Record the brick data set with the simulated Nao (thesis Sec. 5.3.1)."""
+        data = record_dataset(trials_per_category, seed, typer.echo)
+        save_dataset(out, data)
+        meta = json.loads(str(data["meta"]))
+        typer.echo(f"wrote {out}: {len(data['labels'])} trials, {meta['physics_steps']} physics steps, "
+                   f"{meta['wall_seconds']:.1f} s")
+
+    @groups.experiment.command("categorize")
+    def experiment_categorize(
+        exp: int = typer.Option(..., "--exp", help="1: all prototypes, 2: two prototypes, 3: noise"),
+        dataset: Path = typer.Option(DEFAULT_DATASET, help="brick data set (recorded if missing)"),
+        seed: int = typer.Option(0),
+        max_epochs: int = typer.Option(100_000, help="cap on RNNPB storage epochs"),
+        out: Path = typer.Option(Path("results")),
+    ) -> None:
+        """Categorize bricks with the RNNPB (thesis Sec. 5.4.2-5.4.4)."""
+        result = run(exp, dataset, seed, max_epochs, out, typer.echo)
+        keys = ("error_rate", "mlp_error_rate", "svc_error_rate", "leave_one_out_error_rate")
+        typer.echo(json.dumps({k: result[k] for k in keys if k in result}))

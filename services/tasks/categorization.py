@@ -1,0 +1,193 @@
+"""The `categorization` task kind: the Nao feels which brick it holds (thesis Sec. 5.3-5.4).
+
+Robot side: `sim.bricks.BrickEnv`, one trial per episode. Each env step is the next movement of
+the motor sequence (14 steps); after each the simulator publishes two streams, `vision` and
+`proprio`, each float32 (1,), scaled to [-0.5, 0.5] (sim/bricks.py). The reset sample (the holding
+pose before the sequence) is published too but is not part of the series. The brick is
+`params["brick"]` (e.g. "heavy-star") or a random one for every trial.
+
+Agent side: `agent.categorize.BrickClassifier` (a trained RNNPB and the PBs of the eight
+prototypes) recognises online, after every sample, as the stream arrives; the motor message
+carries nothing the world needs (action 0: the sequence is fixed).
+
+Where the classifier comes from (`make_learner`):
+* `params["model"]`: a classifier file written by `enact experiment categorize --exp 1`
+  (`results/categorize-classifier.safetensors`: RNNPB trained on the prototypes of 80 trials);
+* otherwise it is built at creation, in about 10-20 s on the 2-core dev VM: five noise-free
+  trials (the four light bricks and the heavy circle; noise-free, a shape's view does not depend
+  on the weight and the shoulder load not on the shape) give the eight prototypes, and the RNNPB
+  stores them for `prototype_epochs` epochs (default 2000; it does not reach the thesis's 1e-6 in
+  that time, which only costs accuracy). The seed seeds the network.
+
+POST /classify (`classify`): `{"series": [[14 vision], [14 proprio]]}` is recognised independently
+(from PB = 0); `{"robot_id": ...}` answers the latest online recognition of that robot's trial.
+Both answer `{"label", "pb", "distances": {label: d}, "recognition_steps", ...}`.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Mapping
+
+import numpy as np
+
+from services.tasks.base import StreamSpec, TaskKind
+
+_ALLOWED = ("brick", "model", "online", "prototype_epochs")
+DEFAULT_PROTOTYPE_EPOCHS = 2000
+CLASSIFIER_FORMAT = "enact-brick-classifier-v1"
+
+
+def _labels() -> tuple[str, ...]:
+    from sim.brick_shapes import LABELS
+
+    return LABELS
+
+
+def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(params, Mapping):
+        raise ValueError("params must be an object")
+    unknown = sorted(set(params) - set(_ALLOWED))
+    if unknown:
+        raise ValueError(f"unknown categorization params {unknown}; allowed: {list(_ALLOWED)}")
+    out = dict(params)
+    brick = out.get("brick")
+    if brick in (None, "random"):
+        out["brick"] = None
+    elif brick not in _labels():
+        raise ValueError(f"brick must be one of {list(_labels())} or 'random', got {brick!r}")
+    if out.get("model") is not None and not isinstance(out["model"], str):
+        raise ValueError("model must be the path of a classifier file (a string)")
+    out.setdefault("online", True)
+    if not isinstance(out["online"], bool):
+        raise ValueError("online must be a boolean")
+    epochs = out.setdefault("prototype_epochs", DEFAULT_PROTOTYPE_EPOCHS)
+    if not isinstance(epochs, int) or isinstance(epochs, bool) or not 1 <= epochs <= 200_000:
+        raise ValueError("prototype_epochs must be an integer in 1..200000")
+    return out
+
+
+# ------------------------------------------------------------------------------- classifier files
+
+
+def save_classifier(path, classifier) -> None:
+    """Write a BrickClassifier (weights, stored PBs, reference PBs, labels, config) to safetensors."""
+    from safetensors.numpy import save_file
+
+    state = {k: np.ascontiguousarray(v) for k, v in classifier.state_dict().items()}
+    meta = {
+        "format": CLASSIFIER_FORMAT,
+        "labels": json.dumps(list(classifier.labels)),
+        "rnnpb_config": json.dumps(classifier.network.config.to_dict()),
+    }
+    save_file(state, str(path), metadata=meta)
+
+
+def load_classifier(path, online: bool = True):
+    """Inverse of save_classifier; raises ValueError for a file that is not a classifier."""
+    from safetensors import safe_open
+    from safetensors.numpy import load_file
+
+    from agent.categorize import BrickClassifier, ClassifierConfig
+    from agent.rnnpb import RNNPB, RNNPBConfig
+
+    try:
+        with safe_open(str(path), framework="numpy") as handle:
+            meta = handle.metadata() or {}
+        state = load_file(str(path))
+    except FileNotFoundError:
+        raise ValueError(f"no classifier file at {path!r}") from None
+    except Exception as exc:  # safetensors raises its own error types for corrupt files
+        raise ValueError(f"{path!r} is not a safetensors file: {exc}") from None
+    if meta.get("format") != CLASSIFIER_FORMAT:
+        raise ValueError(f"{path!r} is not a brick classifier (format {meta.get('format')!r})")
+    config = RNNPBConfig(**json.loads(meta["rnnpb_config"]))
+    labels = json.loads(meta["labels"])
+    network = RNNPB(config, seed=0)
+    references = {k: np.zeros(config.n_pb) for k in labels}
+    classifier = BrickClassifier(network, references, ClassifierConfig(online=online))
+    classifier.load_state_dict(state)
+    return classifier
+
+
+def quick_classifier(seed: int, epochs: int = DEFAULT_PROTOTYPE_EPOCHS, online: bool = True):
+    """Build a classifier in seconds from five noise-free trials (see the module docstring)."""
+    from agent.categorize import BrickClassifier, ClassifierConfig, make_prototypes
+    from agent.rnnpb import RNNPB, RNNPBConfig
+    from sim.bricks import BrickEnv, TrialConfig, record_trial
+
+    env = BrickEnv(config=TrialConfig().without_noise())
+    try:
+        trials = [record_trial(env, label, seed=0) for label in
+                  ("light-circle", "light-star", "light-rectangle", "light-triangle", "heavy-circle")]
+    finally:
+        env.close()
+    series = np.stack([t["series"] for t in trials])
+    shapes = ["circle", "star", "rectangle", "triangle", "circle"]
+    weights = ["light"] * 4 + ["heavy"]
+    prototypes = make_prototypes(series, shapes, weights)
+    labels = [k for k in _labels() if k in prototypes]
+    network = RNNPB(RNNPBConfig(), seed=seed)
+    result = network.train(np.stack([prototypes[k] for k in labels]), max_epochs=epochs)
+    return BrickClassifier(network, dict(zip(labels, result.pb)), ClassifierConfig(online=online))
+
+
+def make_learner(params: Mapping[str, Any], seed: int):
+    online = params.get("online", True)
+    if params.get("model"):
+        return load_classifier(params["model"], online=online)
+    return quick_classifier(seed, params.get("prototype_epochs", DEFAULT_PROTOTYPE_EPOCHS), online=online)
+
+
+# ------------------------------------------------------------------------------- robot side
+
+
+def make_world(params: Mapping[str, Any], seed: int):
+    from sim.bricks import BrickEnv
+
+    return BrickEnv(brick=params.get("brick"))
+
+
+def publish(env, obs) -> dict[str, np.ndarray]:
+    obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+    return {"vision": obs[0:1].copy(), "proprio": obs[1:2].copy()}
+
+
+def observation(samples: Mapping[str, np.ndarray]) -> np.ndarray:
+    return np.array([float(np.asarray(samples["vision"]).reshape(-1)[0]),
+                     float(np.asarray(samples["proprio"]).reshape(-1)[0])], dtype=np.float64)
+
+
+def apply(body: Mapping[str, Any]) -> int:
+    action = body.get("action", 0)
+    if action != 0 or isinstance(action, bool):
+        raise ValueError(f"the categorization world has one action (0: next movement), got {action!r}")
+    return 0
+
+
+def classify(learner, request: Mapping[str, Any]) -> dict[str, Any]:
+    """POST /classify for a categorization task (see the module docstring)."""
+    if request.get("series") is not None:
+        return {"source": "series", **learner.classify(request["series"])}
+    if request.get("robot_id") is not None:
+        latest = learner.latest
+        if latest is None:
+            from services.protocol import RpcError
+
+            raise RpcError(409, f"robot {request['robot_id']!r} has not sent a sample of a trial yet")
+        return {"source": "robot", **latest}
+    raise ValueError("give 'series' (2 lists of 14 numbers) or 'robot_id'")
+
+
+KIND = TaskKind(
+    name="categorization",
+    streams=(StreamSpec("vision", (1,), ("float32", "float64")), StreamSpec("proprio", (1,), ("float32", "float64"))),
+    make_learner=make_learner,
+    observation=observation,
+    make_world=make_world,
+    publish=publish,
+    apply=apply,
+    motor=lambda action: {"action": 0},
+    check_params=check_params,
+    classify=classify,
+)
