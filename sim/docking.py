@@ -54,7 +54,7 @@ class DockingEnv(gym.Env):
 
     def __init__(self, scenario: str = "simple", turn_actions: bool = False, width: int = 160,
                  height: int = 120, step_noise: tuple[float, float] = DEFAULT_STEP_NOISE,
-                 max_steps: int = 25, render_mode: str | None = None, difficulty: float = 1.0):
+                 max_steps: int = 25, render_mode: str | None = None, difficulty: float | None = None):
         if scenario not in ("simple", "complex"):
             raise ValueError(f"scenario must be 'simple' or 'complex', got {scenario!r}")
         if render_mode not in (None, "rgb_array"):
@@ -69,12 +69,16 @@ class DockingEnv(gym.Env):
         self.step_noise = (float(step_noise[0]), float(step_noise[1]))
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
-        self.difficulty = 0.0
-        if scenario == "complex":
-            self.difficulty = self._check_difficulty(difficulty)
+        if scenario == "simple" and difficulty is not None:
+            raise ValueError("difficulty only applies to scenario='complex'; the simple start region is fixed")
+        # The complex scenario starts at full size unless told otherwise (e.g. by a curriculum).
+        self.difficulty = 0.0 if scenario == "simple" else self._check_difficulty(1.0 if difficulty is None else difficulty)
         self.action_space = gym.spaces.Discrete(6 if self.turn_actions else 4)
+        self.action_names = ACTION_NAMES[: self.action_space.n]
         self.observation_space = gym.spaces.Box(0.0, 1.0, (INPUT_SIZE,), np.float32)
         self.landmark_position = (0.0, 0.0)
+        # Fails with a clear message, before any client exists, if the resolution is too small.
+        docking_input(np.zeros((self.height, self.width, 3), np.uint8))
         self.client = p.connect(p.DIRECT)
         self._build_world()
         self.robot = Nao(self.client, position=(-START_NEAR, 0.0))
@@ -82,8 +86,6 @@ class DockingEnv(gym.Env):
         # Light from behind the robot, so the signs facing it are fully lit.
         self.robot.light = {"lightDirection": (-1.0, -0.4, 1.6), "lightAmbientCoeff": 0.6,
                             "lightDiffuseCoeff": 0.45, "lightSpecularCoeff": 0.0, "shadow": 0}
-        # Fails early with a clear message if the resolution is too small for the ROI.
-        docking_input(np.zeros((self.height, self.width, 3), np.uint8))
         self.last_frame: np.ndarray | None = None
         self._pose: tuple[float, float, float] | None = None
         self._steps = 0

@@ -91,7 +91,10 @@ def test_difficulty_and_options_are_checked():
     complex_.reset(options={"difficulty": 0.25})
     assert complex_.difficulty == 0.25 and complex_.start_depth() == pytest.approx(0.6)
     complex_.close()
-    for bad in ({"scenario": "hard"}, {"step_noise": (-1.0, 0.0)}, {"max_steps": 0}, {"render_mode": "human"},
+    easy = DockingEnv(scenario="complex", difficulty=0.0)
+    assert easy.start_depth() == pytest.approx(0.3)
+    easy.close()
+    for bad in ({"scenario": "simple", "difficulty": 0.5}, {"scenario": "complex", "difficulty": -0.1}, {"scenario": "hard"}, {"step_noise": (-1.0, 0.0)}, {"max_steps": 0}, {"render_mode": "human"},
                 {"width": 20, "height": 10}):
         with pytest.raises(ValueError):
             DockingEnv(**bad)
