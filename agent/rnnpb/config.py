@@ -19,8 +19,12 @@ class RNNPBConfig:
     * eta_initial = 0.01, the starting per-weight rate of the modified Rprop. With xi_plus = 1.01
       a rate needs ~460 epochs to grow 100-fold, so the start matters: 0.05 was faster on average
       but 0.1 already failed to converge in 15% of runs; 0.01 converged in all.
-    * pb_rate_scale = 5, the proportionality constant of Eq. 5.3 (gamma_i = k * |sum_t delta| / T).
-      50 drove the PB into saturation (|pb| -> 1.72); 5 gives |pb| ~ 0.4-0.8, near Table 5.2's 0.59.
+    * pb_rate_scale = 1, the proportionality constant of Eq. 5.3 (gamma_i = k * |sum_t delta| / T).
+      The step rho gets is quadratic in the PB error, so large k throws the PB into saturation
+      (|pb| -> 1.7159, where f' ~ 0 and it stays): with 8 two-channel sequences of 14 samples
+      (the robot setting) k = 5 saturated all 16 PB values, k = 1 none. The stand-alone
+      experiments choose their own k (services/experiments/rnnpb.py: 5 for sin/sinc gives
+      |pb| ~ 0.6, Table 5.2's 0.59).
     * classical_learning_rate = 0.01 and classical_pb_rate = 0.01: constant gradient-descent rates
       of the classical RNNPB, equal to the adaptive starting rate (so the comparison isolates the
       adaptation); 0.05 diverged in 5% of runs. Table 5.2's comparison is run at several rates.
@@ -40,7 +44,7 @@ class RNNPBConfig:
     eta_max: float = 50.0
     xi_plus: float = 1.01
     xi_minus: float = 0.9
-    pb_rate_scale: float = 5.0  # Eq. 5.3 proportionality constant
+    pb_rate_scale: float = 1.0  # Eq. 5.3 proportionality constant
     # Classical RNNPB
     classical_learning_rate: float = 0.01
     classical_pb_rate: float = 0.01

@@ -332,7 +332,7 @@ def register(groups) -> None:
         timing_runs: int = typer.Option(20, help="adaptive runs also trained one by one to time them"),
         classical_timing_runs: int = typer.Option(5, help="classical runs trained one by one to time them"),
         base_rate: float = typer.Option(None, help="adaptive start rate = classical constant rates (default: RNNPBConfig's)"),
-        pb_rate_scale: float = typer.Option(None, help="Eq. 5.3 constant (default: RNNPBConfig's)"),
+        pb_rate_scale: float = typer.Option(5.0, help="Eq. 5.3 constant (5 gives Table 5.2's |PB| ~ 0.6)"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Table 5.2: adaptive vs classical RNNPB on sin and sinc (Eq. 5.9-5.10)."""
@@ -355,7 +355,7 @@ def register(groups) -> None:
         seed: int = typer.Option(0),
         max_steps: int = typer.Option(100_000, help="storage step limit"),
         closed_loop: bool = typer.Option(True, help="train in closed loop (beyond the thesis; see docs/rnnpb.md)"),
-        pb_rate_scale: float = typer.Option(None, help="Eq. 5.3 constant (default: RNNPBConfig's)"),
+        pb_rate_scale: float = typer.Option(5.0, help="Eq. 5.3 constant (see docs/rnnpb.md)"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Eq. 5.8 / Table 5.1: generalised recognition and generation of rotated figure eights."""
