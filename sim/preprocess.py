@@ -68,3 +68,19 @@ def docking_input(frame: np.ndarray) -> np.ndarray:
     mask = red_mask(frame[top:bottom, left:right])
     small = cv2.resize(mask, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
     return (small.astype(np.float32) / np.float32(255.0)).reshape(INPUT_SIZE)
+
+
+def roi_overlay(frame: np.ndarray, dash: int = 3) -> np.ndarray:
+    """Copy of the frame with the ROI drawn as a white dotted rectangle (as in thesis Fig. 3.2 B)."""
+    _check_frame(frame)
+    if int(dash) < 1:
+        raise ValueError(f"dash must be >= 1 pixel, got {dash}")
+    out = frame.copy()
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    on_rows = (np.arange(left, right) // dash) % 2 == 0
+    on_cols = (np.arange(top, bottom) // dash) % 2 == 0
+    for row in (top, bottom - 1):
+        out[row, left:right][on_rows] = 255
+    for col in (left, right - 1):
+        out[top:bottom, col][on_cols] = 255
+    return out

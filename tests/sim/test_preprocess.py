@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.preprocess import INPUT_HEIGHT, INPUT_SIZE, INPUT_WIDTH, ROI, docking_input, red_mask, roi_box
+from sim.preprocess import INPUT_HEIGHT, INPUT_SIZE, INPUT_WIDTH, ROI, docking_input, red_mask, roi_box, roi_overlay
 
 LANDMARK_RED = (190, 8, 8)  # the landmark's front face as the docking world renders it
 SHADED_RED = (150, 6, 6)  # a side face in less light
@@ -89,3 +89,21 @@ def test_partial_cells_give_grey_levels():
 def test_bad_frames_raise_value_error(bad):
     with pytest.raises(ValueError):
         docking_input(bad)
+
+
+def test_roi_overlay_draws_a_dotted_white_border_only():
+    frame = _frame()
+    out = roi_overlay(frame)
+    top, bottom, left, right = roi_box(120, 160)
+    changed = np.any(out != frame, axis=2)
+    assert changed[top, left] and changed[bottom - 1, left] and changed[top, left + 2]
+    assert not changed[top, left + 3]  # the gap of a 3-pixel dash
+    border = np.zeros_like(changed)
+    border[[top, bottom - 1], left:right] = True
+    border[top:bottom, [left, right - 1]] = True
+    assert not np.any(changed & ~border)
+    assert 0.4 < changed.sum() / border.sum() < 0.6  # dotted: about half the border
+    assert np.all(out[changed] == 255)
+    np.testing.assert_array_equal(frame, _frame())  # the input is untouched
+    with pytest.raises(ValueError):
+        roi_overlay(frame, dash=0)
