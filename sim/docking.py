@@ -26,6 +26,7 @@ import numpy as np
 import pybullet as p
 
 from sim.nao import Nao
+from sim.nao_model import CAMERA_VFOV_DEG
 from sim.preprocess import INPUT_SIZE, docking_input, roi_box
 from sim.world import room, static_box, static_cylinder, static_prism
 
@@ -169,7 +170,7 @@ class DockingEnv(gym.Env):
         """Pixel (row, col) of world points in the top camera; NaN for points behind it."""
         eye, rotation = self.robot.camera_pose("CameraTop")
         local = (points - eye) @ rotation  # columns: forward, left, up
-        tan_v = math.tan(math.radians(47.6) / 2)
+        tan_v = math.tan(math.radians(CAMERA_VFOV_DEG) / 2)
         tan_h = tan_v * self.width / self.height
         with np.errstate(divide="ignore", invalid="ignore"):
             col = (0.5 - 0.5 * (local[:, 1] / local[:, 0]) / tan_h) * self.width

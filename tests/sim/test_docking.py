@@ -238,3 +238,21 @@ def test_the_camera_input_alone_is_enough_to_dock_with_noise():
         successes += int(terminated)
     env.close()
     assert successes >= 18
+
+
+def test_landmark_projection_matches_the_rendered_frame(quiet_env):
+    from sim.preprocess import red_mask
+
+    env = quiet_env
+    env.reset(seed=0)
+    for pose in ((-0.6, 0.05, 0.1), (-1.2, -0.2, -0.15), (-0.4, 0.0, 0.0)):
+        env._set_pose(*pose)
+        env._observe()
+        mask = red_mask(env.last_frame) > 0
+        corners = env.landmark_points()
+        for triangle in (corners[:3], corners[3:]):
+            row, col = env._project(triangle.mean(axis=0, keepdims=True))[0]
+            assert mask[int(round(row)) - 1:int(round(row)) + 2, int(round(col)) - 1:int(round(col)) + 2].any(), pose
+    env._set_pose(-1.0, 0.0, math.pi)  # facing away: behind the camera, not in view
+    assert np.isnan(env._project(env.landmark_points())).all()
+    assert not env._info()["in_view"]
