@@ -96,3 +96,84 @@ def test_baselines_separate_well_separated_classes():
     pred = cat.baseline_predictions(np.stack([protos[k] for k in names]), names, series, seed=0)
     assert cat.error_rate(pred["svc"], labels) == 0.0
     assert len(pred["mlp"]) == len(labels)
+
+
+# --- the online classifier ---------------------------------------------------------------------
+
+
+def _tiny_classifier(seed=0, train=True):
+    from agent.rnnpb import RNNPB, RNNPBConfig
+
+    t = np.arange(14)
+    sequences = np.stack([
+        np.stack([0.4 * np.sin(0.8 * t), np.full(14, 0.3)], axis=-1),
+        np.stack([-0.3 * np.cos(0.5 * t), np.full(14, -0.3)], axis=-1),
+        np.stack([0.2 * np.sign(np.sin(1.3 * t)), 0.1 * np.sin(0.3 * t)], axis=-1),
+    ])
+    net = RNNPB(RNNPBConfig(n_hidden=10, convergence_mse=1e-4), seed=seed)
+    labels = ["a", "b", "c"]
+    if not train:
+        return cat.BrickClassifier(net, {k: np.zeros(2) for k in labels}), sequences, labels
+    result = net.train(sequences, max_epochs=1000)
+    return cat.BrickClassifier(net, dict(zip(labels, result.pb))), sequences, labels
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return _tiny_classifier()
+
+
+def test_storage_recognition_and_retrieval_round_trip(tiny):
+    classifier, sequences, labels = tiny
+    for seq, label in zip(sequences, labels):
+        answer = classifier.classify(seq)
+        assert answer["label"] == label
+        assert set(answer["distances"]) == set(labels) and len(answer["pb"]) == 2
+        assert answer["recognition_steps"] >= 1
+        assert min(answer["distances"], key=answer["distances"].get) == label
+    # retrieval / imagery from the stored PB regenerates the stored sequence, not another one
+    for index, (seq, label) in enumerate(zip(sequences, labels)):
+        generated = classifier.network.generate(classifier.references[label], 14, seq[0])
+        errors = np.mean((generated[None] - sequences) ** 2, axis=(1, 2))
+        assert np.argmin(errors) == index and errors[index] < 0.02
+
+
+def test_online_recognition_follows_the_stream(tiny):
+    classifier, sequences, labels = tiny
+    assert classifier.begin_episode(np.zeros(2)) == 0
+    actions = [classifier.step(0.0, sample, k == 13, False) for k, sample in enumerate(sequences[1])]
+    assert actions[:-1] == [0] * 13 and actions[-1] is None
+    assert len(classifier.online_history) == 13  # one recognition per prefix of >= 2 samples
+    assert classifier.latest["complete"] and classifier.latest["samples"] == 14
+    assert classifier.latest["label"] == "b"
+    with pytest.raises(RuntimeError):
+        classifier.step(0.0, np.zeros(2), False, False)
+    with pytest.raises(ValueError):
+        classifier.begin_episode(np.array([np.nan, 0.0]))
+
+
+def test_classifier_rejects_malformed_series(tiny):
+    classifier, sequences, _ = tiny
+    with pytest.raises(ValueError):
+        classifier.classify(sequences[0][:13])
+    bad = sequences[0].copy()
+    bad[2, 1] = np.inf
+    with pytest.raises(ValueError):
+        classifier.classify(bad)
+
+
+def test_classifier_state_dict_round_trip(tiny):
+    classifier, sequences, labels = tiny
+    state = classifier.state_dict()
+    fresh, _, _ = _tiny_classifier(seed=5, train=False)  # other weights, nothing stored
+    fresh.load_state_dict(state)
+    for seq in sequences:
+        a, b = classifier.classify(seq), fresh.classify(seq)
+        assert a["label"] == b["label"]
+        np.testing.assert_allclose(a["pb"], b["pb"])
+    broken = dict(state)
+    broken["reference_pbs"] = np.zeros((2, 2))
+    with pytest.raises(ValueError):
+        fresh.load_state_dict(broken)
+    with pytest.raises(ValueError):
+        fresh.load_state_dict({k: v for k, v in state.items() if k != "reference_pbs"})
