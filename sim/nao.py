@@ -18,6 +18,7 @@ import hashlib
 import math
 import os
 import tempfile
+from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
@@ -65,25 +66,28 @@ class Nao:
     right_wrist_link = "r_wrist"
     left_wrist_link = "l_wrist"
     # Standing with the arms hanging at the sides (out of the top camera's view), straight legs.
-    STAND: Mapping[str, float] = {
+    STAND: Mapping[str, float] = MappingProxyType({
         "LShoulderPitch": 1.45, "LShoulderRoll": 0.12, "LElbowYaw": -1.2, "LElbowRoll": -0.4,
         "RShoulderPitch": 1.45, "RShoulderRoll": -0.12, "RElbowYaw": 1.2, "RElbowRoll": 0.4,
         "LWristYaw": 0.0, "RWristYaw": 0.0, "LHand": 0.3, "RHand": 0.3,
-    }
+    })
 
     def __init__(self, client: int, position=(0.0, 0.0), yaw: float = 0.0, fixed_base: bool = True):
-        if len(position) != 2 or not all(math.isfinite(float(v)) for v in position):
-            raise ValueError(f"position must be a finite (x, y) pair, got {position!r}")
-        if not math.isfinite(float(yaw)):
-            raise ValueError(f"yaw must be finite, got {yaw!r}")
+        try:
+            x, y, yaw = float(position[0]), float(position[1]), float(yaw)
+            valid = len(position) == 2 and all(math.isfinite(v) for v in (x, y, yaw))
+        except (TypeError, ValueError, IndexError):
+            valid = False
+        if not valid:
+            raise ValueError(f"position must be a finite (x, y) pair and yaw finite, got {position!r}, {yaw!r}")
         self.client = int(client)
         self.fixed_base = bool(fixed_base)
         # Soles touch z = 0 at the zero pose.
         self.base_height = SOLE_TO_TORSO
         self.body_id = p.loadURDF(
             _urdf_path(),
-            basePosition=(float(position[0]), float(position[1]), self.base_height),
-            baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, float(yaw))),
+            basePosition=(x, y, self.base_height),
+            baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, yaw)),
             useFixedBase=self.fixed_base,
             flags=p.URDF_USE_INERTIA_FROM_FILE,
             physicsClientId=self.client,

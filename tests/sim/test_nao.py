@@ -151,6 +151,11 @@ def test_targets_are_clipped_and_checked(client):
         nao.set_joints([("HeadYaw", 0.1)])
     with pytest.raises(ValueError):
         nao.joint_limits("nope")
+    for position in ((0.0,), None, (0.0, float("nan"))):
+        with pytest.raises(ValueError, match="position"):
+            Nao(client, position=position)
+    with pytest.raises(TypeError):
+        Nao.STAND["HeadYaw"] = 1.0  # shared posture constant is read-only
     with pytest.raises(ValueError):
         nao.link_pose("nope")
 
