@@ -1,0 +1,215 @@
+"""The reaching grid world of thesis Ch. 4.2 (Fig. 4.1), single and batched.
+
+A 2-D world of n x m cells holds a hand and an object, one cell each. An action moves the hand by
+a relative vector (the Nao's `changePosition()`); every vector that keeps some hand inside the grid
+is an action, (2n-1)(2m-1) of them (Eq. 4.1). Reward: 1 when the hand lands on the object, minus
+`punishment` (0.1 in the thesis) when the move leaves the grid, 0 otherwise. Reaching and leaving
+end the episode; the next reset re-initialises hand and object at random cells (they may
+coincide: then the zero move is the correct one, the centre receptive field of Fig. 4.9).
+
+Conventions used everywhere in the reaching code:
+* cell index p = row * m + col;
+* action index k = (drow + n - 1) * (2m - 1) + (dcol + m - 1);
+* observation = [hand_row, hand_col, object_row, object_col] (int64).
+
+`GridGeometry` holds the lookup tables, `ReachingEnv` is the Gymnasium env (`enact/Reaching-v0`)
+and `BatchedReachingWorld` steps R independent worlds at once as torch tensors, for the
+vectorised trainers in `agent/reaching/`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+THESIS_PUNISHMENT = 0.1
+
+
+def parse_size(size: Any) -> tuple[int, int]:
+    """`size` as (n, m): an int N means N x N. Raises ValueError unless 1 <= n, m and n*m >= 2."""
+    if isinstance(size, (bool, np.bool_)):
+        raise ValueError(f"size must be an int or a pair of ints, got {size!r}")
+    if isinstance(size, (int, np.integer)):
+        rows = cols = int(size)
+    else:
+        try:
+            rows, cols = (int(v) for v in size)
+        except (TypeError, ValueError):
+            raise ValueError(f"size must be an int or a pair of ints, got {size!r}") from None
+    if rows < 1 or cols < 1 or rows * cols < 2:
+        raise ValueError(f"the grid needs at least 2 cells, got {rows} x {cols}")
+    return rows, cols
+
+
+def parse_punishment(punishment: Any) -> float:
+    """The penalty for leaving the grid, >= 0. True means the thesis's 0.1, False means none."""
+    if isinstance(punishment, (bool, np.bool_)):
+        return THESIS_PUNISHMENT if punishment else 0.0
+    try:
+        value = float(punishment)
+    except (TypeError, ValueError):
+        raise ValueError(f"punishment must be a number >= 0 or a bool, got {punishment!r}") from None
+    if not np.isfinite(value) or value < 0:
+        raise ValueError(f"punishment must be a finite number >= 0, got {punishment!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """Lookup tables of an n x m grid: moves, their targets and the correct move per pair."""
+
+    rows: int
+    cols: int
+
+    def __post_init__(self) -> None:
+        parse_size((self.rows, self.cols))
+
+    @property
+    def cells(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def actions(self) -> int:  # Eq. 4.1
+        return (2 * self.rows - 1) * (2 * self.cols - 1)
+
+    def displacement(self, action: int | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(drow, dcol) of action index/indices."""
+        action = np.asarray(action)
+        width = 2 * self.cols - 1
+        return action // width - (self.rows - 1), action % width - (self.cols - 1)
+
+    def action_of(self, drow: int | np.ndarray, dcol: int | np.ndarray) -> np.ndarray:
+        return (np.asarray(drow) + self.rows - 1) * (2 * self.cols - 1) + (np.asarray(dcol) + self.cols - 1)
+
+    def next_cell(self) -> np.ndarray:
+        """(cells, actions) int64: the hand's cell after the move, -1 when it leaves the grid."""
+        cell = np.arange(self.cells)
+        drow, dcol = self.displacement(np.arange(self.actions))
+        row = cell[:, None] // self.cols + drow[None, :]
+        col = cell[:, None] % self.cols + dcol[None, :]
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        return np.where(inside, row * self.cols + col, -1).astype(np.int64)
+
+    def correct_action(self) -> np.ndarray:
+        """(cells, cells) int64: for hand cell h and object cell o the one move that reaches o."""
+        cell = np.arange(self.cells)
+        drow = cell[None, :] // self.cols - cell[:, None] // self.cols
+        dcol = cell[None, :] % self.cols - cell[:, None] % self.cols
+        return self.action_of(drow, dcol).astype(np.int64)
+
+    def cells_of(self, obs: np.ndarray) -> tuple[int, int]:
+        """(hand cell, object cell) from an observation [hr, hc, or, oc]; ValueError if invalid."""
+        obs = np.asarray(obs)
+        if obs.shape != (4,) or not np.all(np.isfinite(obs)) or np.any(obs != np.round(obs)):
+            raise ValueError(f"a reaching observation is 4 integers [hr, hc, or, oc], got {obs!r}")
+        hr, hc, orow, ocol = (int(v) for v in obs)
+        if not (0 <= hr < self.rows and 0 <= orow < self.rows and 0 <= hc < self.cols and 0 <= ocol < self.cols):
+            raise ValueError(f"observation {obs.tolist()} lies outside the {self.rows} x {self.cols} grid")
+        return hr * self.cols + hc, orow * self.cols + ocol
+
+
+class ReachingEnv(gym.Env):
+    """One reaching world (Fig. 4.1). `size` is N or (n, m); `punishment` the penalty for leaving.
+
+    `max_steps` (optional) truncates an episode that neither reaches nor leaves.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, size: Any = 3, punishment: Any = THESIS_PUNISHMENT, max_steps: int | None = None):
+        self.rows, self.cols = parse_size(size)
+        self.punishment = parse_punishment(punishment)
+        if max_steps is not None and (isinstance(max_steps, bool) or int(max_steps) < 1):
+            raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.geometry = GridGeometry(self.rows, self.cols)
+        self._next_cell = self.geometry.next_cell()
+        self.observation_space = spaces.MultiDiscrete(np.array([self.rows, self.cols, self.rows, self.cols]))
+        self.action_space = spaces.Discrete(self.geometry.actions)
+        self.hand = 0
+        self.object = 1
+        self._steps = 0
+
+    def _obs(self) -> np.ndarray:
+        return np.array(
+            [self.hand // self.cols, self.hand % self.cols, self.object // self.cols, self.object % self.cols],
+            dtype=np.int64,
+        )
+
+    def _info(self) -> dict[str, Any]:
+        return {"hand_cell": self.hand, "object_cell": self.object}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        cells = self.geometry.cells
+        self.hand = int(options["hand_cell"]) if "hand_cell" in options else int(self.np_random.integers(cells))
+        self.object = int(options["object_cell"]) if "object_cell" in options else int(self.np_random.integers(cells))
+        if not (0 <= self.hand < cells and 0 <= self.object < cells):
+            raise ValueError(f"hand_cell and object_cell must lie in [0, {cells})")
+        self._steps = 0
+        return self._obs(), self._info()
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an int in [0, {self.geometry.actions}), got {action!r}")
+        self._steps += 1
+        target = int(self._next_cell[self.hand, int(action)])
+        info: dict[str, Any]
+        if target < 0:  # left the grid: punish; the world re-initialises on the next reset
+            reward, terminated = -self.punishment, True
+            info = {**self._info(), "outcome": "left"}
+        else:
+            self.hand = target
+            reached = target == self.object
+            reward, terminated = (1.0 if reached else 0.0), reached
+            info = {**self._info(), "outcome": "reached" if reached else "moved"}
+        truncated = bool(not terminated and self.max_steps is not None and self._steps >= self.max_steps)
+        return self._obs(), float(reward), bool(terminated), truncated, info
+
+
+class BatchedReachingWorld:
+    """R independent reaching worlds as torch tensors on one device.
+
+    `hand` and `object` are (R,) int64 cell indices. `step(actions)` returns the (R,) rewards and
+    re-initialises every world whose episode ended (reached or left), so callers never reset.
+    """
+
+    def __init__(self, size: Any, runs: int, punishment: Any = THESIS_PUNISHMENT, *, generator, device=None):
+        import torch
+
+        if isinstance(runs, bool) or int(runs) < 1:
+            raise ValueError(f"runs must be a positive int, got {runs!r}")
+        self.rows, self.cols = parse_size(size)
+        self.geometry = GridGeometry(self.rows, self.cols)
+        self.punishment = parse_punishment(punishment)
+        self.runs = int(runs)
+        self.generator = generator
+        self.device = torch.device(device) if device is not None else generator.device
+        self.next_cell = torch.as_tensor(self.geometry.next_cell(), device=self.device)
+        self.correct_action = torch.as_tensor(self.geometry.correct_action(), device=self.device)
+        self.hand = self._random_cells(self.runs)
+        self.object = self._random_cells(self.runs)
+
+    def _random_cells(self, count: int):
+        import torch
+
+        return torch.randint(self.geometry.cells, (count,), generator=self.generator, device=self.device)
+
+    def step(self, actions):
+        """Apply (R,) action indices; returns (rewards float32 (R,), reached bool (R,))."""
+        import torch
+
+        target = self.next_cell[self.hand, actions]
+        left = target < 0
+        reached = target == self.object
+        rewards = reached.float() - self.punishment * left.float()
+        self.hand = torch.where(left, self.hand, target)
+        ended = left | reached  # fresh cells drawn for all runs, kept where an episode ended (no sync)
+        self.hand = torch.where(ended, self._random_cells(self.runs), self.hand)
+        self.object = torch.where(ended, self._random_cells(self.runs), self.object)
+        return rewards, reached
