@@ -1,0 +1,85 @@
+"""Pieces shared by the three batched reaching learners (thesis Ch. 4.3).
+
+All learners hold R independent runs as one batch of torch tensors on one device:
+sensory weights are laid out (R, hand cell, object cell, unit) so that the one-hot product
+H O^T of Eq. 4.9 selects one contiguous (R, units) slice, and every update touches only that
+slice and one action row. An iteration therefore costs O(states x actions) per run, never
+O(weights).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass(frozen=True)
+class AdaptiveRateConfig:
+    """Eq. 4.11, with the thesis's values: xi+ = 1.05, xi- = 0.95, eta in [1e-4, 1]."""
+
+    xi_up: float = 1.05
+    xi_down: float = 0.95
+    eta_min: float = 1e-4
+    eta_max: float = 1.0
+
+    def check(self) -> None:
+        if not (self.xi_up > 1.0 and 0.0 < self.xi_down < 1.0):
+            raise ValueError(f"need xi_up > 1 > xi_down > 0, got {self.xi_up}, {self.xi_down}")
+        if not (0.0 < self.eta_min <= self.eta_max):
+            raise ValueError(f"need 0 < eta_min <= eta_max, got {self.eta_min}, {self.eta_max}")
+
+
+def adapt_rates(eta: torch.Tensor, previous_delta: torch.Tensor, delta: torch.Tensor, cfg: AdaptiveRateConfig):
+    """Eq. 4.11 for the action rows that are updated now.
+
+    `eta` and `previous_delta` are the rate and last prediction error of the chosen action neuron
+    of each run, `delta` the current error. The rate grows by xi+ while the error of that neuron
+    keeps its sign (the estimate is still far from its target) and shrinks by xi- when it flips
+    (it overshot). All weights of one action row share one rate, because the gradient of row i is
+    delta * s with s > 0 (softmax): each weight's sign test of Eq. 4.11 is the sign test of delta.
+    """
+    product = previous_delta * delta
+    grown = torch.clamp(eta * cfg.xi_up, max=cfg.eta_max)
+    shrunk = torch.clamp(eta * cfg.xi_down, min=cfg.eta_min)
+    return torch.where(product > 0, grown, torch.where(product < 0, shrunk, eta))
+
+
+def sample_softmax(logits: torch.Tensor, beta: float, generator: torch.Generator) -> torch.Tensor:
+    """One index per row drawn from softmax(beta * logits) (Eq. 4.5 / 4.13 / 4.23)."""
+    probabilities = torch.softmax(beta * logits, dim=-1)
+    return torch.multinomial(probabilities, 1, generator=generator).squeeze(-1)
+
+
+def check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+        raise ValueError(f"{name} must be a number > 0, got {value!r}")
+
+
+def check_runs(runs: int) -> int:
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs must be a positive int, got {runs!r}")
+    return runs
+
+
+def uniform(shape: tuple[int, ...], scale: float, generator: torch.Generator, device) -> torch.Tensor:
+    """U(0, scale) weights: small positive values break the symmetry between units."""
+    return torch.rand(shape, generator=generator, device=device) * scale
+
+
+def rearrange_by_invariance(state_of_pair: torch.Tensor, correct_action: torch.Tensor, units: int) -> torch.Tensor:
+    """Order hidden units by the invariance they stand for (Fig. 4.13).
+
+    `state_of_pair` (cells, cells) is the winning unit of each (hand, object) pair, and
+    `correct_action` (cells, cells) the move that solves it. Each unit is labelled with the
+    move of the majority of its pairs (units that win no pair go last); returns the permutation
+    of units sorted by that label, so a perfect solution shows Q[:, perm] as a diagonal.
+    """
+    label = torch.full((units,), 10**9, dtype=torch.long)
+    flat_state = state_of_pair.reshape(-1).cpu()
+    flat_action = correct_action.reshape(-1).cpu()
+    for unit in range(units):
+        moves = flat_action[flat_state == unit]
+        if moves.numel():
+            label[unit] = torch.mode(moves).values
+    return torch.argsort(label, stable=True)

@@ -1,0 +1,150 @@
+"""One reaching learner for the services: `agent.base.OnlineLearner` around a batched learner.
+
+The agent service feeds one transition at a time. `ReachingAgent` holds a single run (R = 1,
+CPU) of the unified Sigma-Pi architecture (default) or of cubic-table RL, so the equations are
+exactly those of `unified.py` / `cubic.py`. Observation: [hand_row, hand_col, object_row,
+object_col]; action: index into the (2n-1)(2m-1) relative moves (see sim/reaching.py).
+
+The unsupervised-then-RL architecture is not offered here: its first phase needs pairs drawn
+by a teacher with a given relative position, which an online robot stream does not provide.
+
+Every reaching move ends or continues an episode with an immediate reward (Eq. 4.7 has no
+discounted future value), so a step only needs the pending (hand, object, action).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from agent.base import StateDict, check_state_dict
+from agent.reaching.cubic import CubicConfig, CubicQ
+from agent.reaching.unified import UnifiedConfig, UnifiedSigmaPi
+
+ARCHITECTURES = ("unified", "cubic")
+
+
+@dataclass(frozen=True)
+class ReachingAgentConfig:
+    rows: int = 3
+    cols: int = 3
+    arch: str = "unified"
+    unified: UnifiedConfig = field(default_factory=UnifiedConfig)
+    cubic: CubicConfig = field(default_factory=CubicConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("rows", "cols"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 16:
+                raise ValueError(f"{name} must be an int in [1, 16], got {value!r}")
+        if self.rows * self.cols < 2:
+            raise ValueError("the grid needs at least 2 cells")
+        if self.arch not in ARCHITECTURES:
+            raise ValueError(f"arch must be one of {ARCHITECTURES}, got {self.arch!r}")
+
+    @property
+    def cells(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def actions(self) -> int:
+        return (2 * self.rows - 1) * (2 * self.cols - 1)
+
+
+class ReachingAgent:
+    """OnlineLearner for the reaching task (thesis Ch. 4), seeded, checkpointable."""
+
+    def __init__(self, config: ReachingAgentConfig | None = None, seed: int = 0) -> None:
+        self.config = config or ReachingAgentConfig()
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise ValueError(f"seed must be an int, got {seed!r}")
+        self.generator = torch.Generator().manual_seed(int(seed))
+        c = self.config
+        if c.arch == "unified":
+            self.learner = UnifiedSigmaPi(c.cells, c.actions, 1, c.unified, generator=self.generator)
+        else:
+            self.learner = CubicQ(c.cells, c.actions, 1, c.cubic, generator=self.generator)
+        self.learning = True
+        self._pending = np.array([-1, -1, -1], dtype=np.int64)  # hand, object, action; -1: none
+
+    # --- observation handling -------------------------------------------------------------
+    def cells_of(self, obs: np.ndarray) -> tuple[int, int]:
+        obs = np.asarray(obs)
+        if obs.shape != (4,) or not np.all(np.isfinite(obs)) or np.any(obs != np.round(obs)):
+            raise ValueError(f"a reaching observation is 4 integers [hr, hc, or, oc], got {obs!r}")
+        hr, hc, orow, ocol = (int(v) for v in obs)
+        rows, cols = self.config.rows, self.config.cols
+        if not (0 <= hr < rows and 0 <= orow < rows and 0 <= hc < cols and 0 <= ocol < cols):
+            raise ValueError(f"observation {obs.tolist()} lies outside the {rows} x {cols} grid")
+        return hr * cols + hc, orow * cols + ocol
+
+    def _choose(self, obs: np.ndarray) -> int:
+        hand, obj = self.cells_of(obs)
+        h, o = torch.tensor([hand]), torch.tensor([obj])
+        with torch.no_grad():
+            action = self.learner.act(h, o) if self.learning else self.learner.test_action(h, o)
+        self._pending = np.array([hand, obj, int(action[0])], dtype=np.int64)
+        return int(action[0])
+
+    # --- OnlineLearner --------------------------------------------------------------------
+    def begin_episode(self, obs: np.ndarray) -> int:
+        return self._choose(obs)
+
+    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
+        if self._pending[2] < 0:
+            raise ValueError("step() called outside an episode; call begin_episode() first")
+        reward = float(reward)
+        if not np.isfinite(reward):
+            raise ValueError(f"reward must be finite, got {reward!r}")
+        if self.learning:
+            hand, obj, action = (torch.tensor([int(v)]) for v in self._pending)
+            with torch.no_grad():
+                self.learner.remember(hand, obj, action)
+                self.learner.learn(torch.tensor([reward]))
+        if terminated or truncated:
+            self._pending = np.array([-1, -1, -1], dtype=np.int64)
+            return None
+        return self._choose(obs)
+
+    def abort_episode(self) -> None:
+        self._pending = np.array([-1, -1, -1], dtype=np.int64)
+
+    def greedy_policy(self) -> np.ndarray:
+        """(cells, cells) test-time move of every (hand, object) pair."""
+        with torch.no_grad():
+            return self.learner.greedy()[0].numpy()
+
+    def _tensors(self) -> dict[str, torch.Tensor]:
+        if self.config.arch == "unified":
+            return {"W": self.learner.W, "Q": self.learner.Q, "eta": self.learner.eta,
+                    "previous_delta": self.learner.previous_delta}
+        return {"Q": self.learner.Q}
+
+    def state_dict(self) -> StateDict:
+        state = {name: tensor[0].numpy().copy() for name, tensor in self._tensors().items()}
+        state["pending"] = self._pending.copy()
+        state["rng_state"] = self.generator.get_state().numpy().copy()
+        return state
+
+    def load_state_dict(self, state: StateDict) -> None:
+        check_state_dict(self.state_dict(), state)
+        pending = np.asarray(state["pending"])
+        limits = (self.config.cells, self.config.cells, self.config.actions)
+        if not (np.all(pending == -1) or all(0 <= p < n for p, n in zip(pending, limits))):
+            raise ValueError(f"state pending {pending.tolist()} out of range")
+        for name, value in state.items():
+            if not np.all(np.isfinite(value)) and name != "rng_state":
+                raise ValueError(f"state {name!r} contains NaN or inf")
+        try:
+            self.generator.set_state(torch.from_numpy(np.array(state["rng_state"], dtype=np.uint8)))
+        except RuntimeError as exc:
+            raise ValueError(f"state 'rng_state' is not a torch generator state: {exc}") from None
+        for name, tensor in self._tensors().items():
+            tensor[0] = torch.from_numpy(np.array(state[name]))
+        self._pending = pending.astype(np.int64).copy()
+
+    def hyperparameters(self) -> dict[str, Any]:
+        return asdict(self.config)

@@ -1,0 +1,174 @@
+"""Unsupervised Sigma-Pi learning, then RL: thesis Ch. 4.3.3 (Fig. 4.4), R runs as one batch.
+
+Phase 1 (Eq. 4.17-4.21) self-organises the Sigma-Pi weights W_ijk without reward: a random
+(hand, object) pair activates the units (Eq. 4.17), the winner (Eq. 4.18) centres a normalised
+Gaussian over the unit index (Eq. 4.19, sigma decaying linearly from 2.0 to 0.01), which weighs
+the activation (Eq. 4.20); a second pair with the same relative position is the target of the
+incremental update (Eq. 4.21). Phase 2 (Eq. 4.22-4.26) freezes W and learns Q by RL with
+beta_a = 10.
+
+Eq. 4.21 moves *every* weight of unit i towards the one-hot target, a dense update. We keep
+W_i = c_i * U_i with one scale c_i per unit: the decay (1 - eps s_i) multiplies c_i, and the
+target adds eps s_i / c_i to one entry of U_i. That is exact and O(units) per iteration; the
+scale is folded back into U when it gets small.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from agent.reaching.common import check_positive, check_runs, sample_softmax, uniform
+
+# Table 4.1, "Iterations unsupervised", keyed by the number of cells.
+THESIS_SOM_ITERATIONS = {4: 2_000, 9: 20_000, 16: 100_000, 25: 200_000}
+
+
+def default_som_iterations(cells: int) -> int:
+    """The thesis's budget where it gives one, else 400 * cells^2 (its 4x4 and 5x5 ratio)."""
+    return THESIS_SOM_ITERATIONS.get(cells, 400 * cells * cells)
+
+
+@dataclass(frozen=True)
+class UnsupervisedConfig:
+    """Hyper-parameters. Thesis values: sigma 2.0 -> 0.01 (linear), beta_a 10 / 100, budgets.
+
+    The thesis gives no rates. `som_rate` = 0.5 and weights starting U(0, 1): units must start
+    with activations of order one, because the update of Eq. 4.21 is scaled by the activation
+    s_i itself; with tiny initial weights nothing moves. `q_rate` = 1.0 (fixed, "canonical RL"):
+    the state vector after training is the winner's activation h_m <= 1, so the effective step
+    on a value is q_rate * h_m^2, already small for large invariances.
+    """
+
+    som_iterations: int | None = None  # None: default_som_iterations(cells)
+    som_rate: float = 0.5
+    sigma_start: float = 2.0
+    sigma_end: float = 0.01
+    init_scale: float = 1.0
+    beta_action_train: float = 10.0  # Eq. 4.23
+    beta_action_test: float = 100.0
+    q_rate: float = 1.0
+    q_init_scale: float = 0.01
+
+    def check(self) -> None:
+        for name in ("som_rate", "sigma_start", "sigma_end", "init_scale", "beta_action_train",
+                     "beta_action_test", "q_rate", "q_init_scale"):
+            check_positive(name, getattr(self, name))
+        if self.som_rate > 1:
+            raise ValueError(f"som_rate above 1 makes Eq. 4.21 overshoot, got {self.som_rate}")
+        if self.som_iterations is not None and (isinstance(self.som_iterations, bool) or int(self.som_iterations) < 1):
+            raise ValueError(f"som_iterations must be a positive int, got {self.som_iterations!r}")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def unsupervised_weight_count(cells: int, actions: int) -> int:
+    return cells * cells * actions + actions * actions
+
+
+class UnsupervisedThenRL:
+    """R runs. `som_step()` som_iterations times, `finish_som()`, then `act`/`learn` as RL."""
+
+    name = "unsupervised"
+
+    def __init__(self, next_cell: torch.Tensor, correct_action: torch.Tensor, runs: int,
+                 config: UnsupervisedConfig, *, generator: torch.Generator):
+        config.check()
+        device = generator.device
+        self.next_cell = next_cell.to(device)
+        self.correct_action = correct_action.to(device)
+        self.cells, self.actions = self.next_cell.shape
+        self.states = self.actions
+        self.runs = check_runs(runs)
+        self.config = config
+        self.generator = generator
+        self.som_iterations = int(config.som_iterations or default_som_iterations(self.cells))
+        # hands from which each move stays inside the grid, for the second pair of Eq. 4.21
+        valid = self.next_cell.T >= 0  # (actions, cells)
+        self.valid_count = valid.sum(dim=1)
+        order = torch.argsort((~valid).to(torch.int8), dim=1, stable=True)
+        self.valid_hands = order  # first valid_count[k] entries of row k are the valid hands
+        self.U = uniform((self.runs, self.cells, self.cells, self.states), config.init_scale, generator, device)
+        self.scale = torch.ones((self.runs, self.states), device=device)
+        self.unit_index = torch.arange(self.states, device=device, dtype=torch.float32)
+        self.Q = uniform((self.runs, self.actions, self.states), config.q_init_scale, generator, device)
+        self._run = torch.arange(self.runs, device=device)
+        self.som_done = 0
+        self.S: torch.Tensor | None = None  # (R, cells, cells, states) after finish_som
+        self._pending: tuple | None = None
+
+    @property
+    def weight_count(self) -> int:
+        return unsupervised_weight_count(self.cells, self.actions)
+
+    @property
+    def W(self) -> torch.Tensor:
+        return self.scale[:, None, None, :] * self.U
+
+    def sigma(self) -> float:
+        """Linear decay from sigma_start to sigma_end over the unsupervised iterations."""
+        progress = min(self.som_done / max(self.som_iterations - 1, 1), 1.0)
+        return self.config.sigma_start + (self.config.sigma_end - self.config.sigma_start) * progress
+
+    def _gaussian(self, winner: torch.Tensor, sigma: float) -> torch.Tensor:
+        profile = torch.exp(-((self.unit_index[None, :] - winner[:, None].float()) ** 2) / (2 * sigma**2))
+        return profile / profile.sum(dim=1, keepdim=True)  # Eq. 4.19, Z normalises to 1
+
+    def som_step(self) -> None:
+        cells, gen, device = self.cells, self.generator, self.generator.device
+        hand = torch.randint(cells, (self.runs,), generator=gen, device=device)
+        obj = torch.randint(cells, (self.runs,), generator=gen, device=device)
+        activation = self.scale * self.U[self._run, hand, obj]  # Eq. 4.17
+        winner = activation.argmax(dim=1)  # Eq. 4.18
+        s = activation * self._gaussian(winner, self.sigma())  # Eq. 4.20
+        # second pair: uniformly among the pairs with the same relative position
+        move = self.correct_action[hand, obj]
+        pick = (torch.rand(self.runs, generator=gen, device=device) * self.valid_count[move]).long()
+        hand2 = self.valid_hands[move, pick]
+        obj2 = self.next_cell[hand2, move]
+        # Eq. 4.21: W_i <- (1 - eps s_i) W_i + eps s_i [H2 O2^T], with W_i = c_i U_i
+        step = self.config.som_rate * s
+        self.scale = self.scale * (1.0 - step)
+        self.U[self._run, hand2, obj2] += step / self.scale
+        self.som_done += 1
+        if self.som_done % 64 == 0 and bool((self.scale < 1e-12).any()):
+            self.U = self.W
+            self.scale = torch.ones_like(self.scale)
+
+    def finish_som(self) -> None:
+        """Freeze W: the RL state of each pair is Eq. 4.20 with the final sigma."""
+        W = self.W
+        winner = W.argmax(dim=-1)
+        profile = torch.exp(-((self.unit_index - winner[..., None].float()) ** 2) / (2 * self.config.sigma_end**2))
+        self.S = W * profile / profile.sum(dim=-1, keepdim=True)
+
+    def state_of_pairs(self) -> torch.Tensor:
+        return self.W.argmax(dim=-1)
+
+    def act(self, hand: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
+        if self.S is None:
+            raise ValueError("finish_som() must run before RL")
+        s = self.S[self._run, hand, obj]
+        action_input = torch.bmm(self.Q, s.unsqueeze(-1)).squeeze(-1)  # Eq. 4.22
+        action = sample_softmax(action_input, self.config.beta_action_train, self.generator)  # Eq. 4.23
+        self._pending = (s, action, action_input[self._run, action])  # Eq. 4.24: v
+        return action
+
+    def learn(self, reward: torch.Tensor) -> torch.Tensor:
+        if self._pending is None:
+            raise ValueError("learn() needs a preceding act()")
+        s, action, value = self._pending
+        self._pending = None
+        delta = reward - value  # Eq. 4.25
+        self.Q[self._run, action] += self.config.q_rate * delta[:, None] * s  # Eq. 4.26
+        return delta
+
+    def greedy(self) -> torch.Tensor:
+        if self.S is None:
+            raise ValueError("finish_som() must run before greedy()")
+        return torch.einsum("rhoj,raj->rhoa", self.S, self.Q).argmax(dim=-1)
+
+    def snapshot(self, run: int = 0) -> dict[str, torch.Tensor]:
+        return {"W": self.W[run].detach().cpu().clone(), "Q": self.Q[run].detach().cpu().clone()}
