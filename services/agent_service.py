@@ -131,7 +131,11 @@ class AgentService:
             if self.settings.autosave_seconds > 0 and time.monotonic() - self._last_autosave > self.settings.autosave_seconds:
                 self._last_autosave = time.monotonic()
                 for task in list(self.tasks.values()):
-                    self._write_checkpoint(task, reason="autosave")
+                    try:
+                        self._write_checkpoint(task, reason="autosave")
+                        self.store.prune(task.id, self.settings.keep_autosaves)
+                    except OSError as exc:  # a full disk must not stop learning; say so loudly
+                        log.error("autosave of task %s failed: %s", task.id, exc)
 
     def _robot_of(self, key: str) -> str:
         parts = key.split("/")  # enact/v1/robots/<robot>/...

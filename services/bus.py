@@ -129,8 +129,12 @@ class DropCounter:
         self.counts: Counter[tuple[str, str]] = Counter()
         self._lock = threading.Lock()
 
+    MAX_ROBOT_LABELS = 256  # a flood of made-up robot ids must not grow memory or /metrics
+
     def drop(self, reason: str, robot: str, detail: str) -> None:
         with self._lock:
+            if (reason, robot) not in self.counts and len({r for _, r in self.counts}) >= self.MAX_ROBOT_LABELS:
+                robot = "_other"
             self.counts[(reason, robot)] += 1
             first = self.counts[(reason, robot)] == 1
         if first:

@@ -70,6 +70,18 @@ class CheckpointStore:
                       json.dumps(record, indent=1, sort_keys=True, default=_plain).encode())
         return record
 
+    def prune(self, task_id: str, keep: int, reason: str = "autosave") -> list[str]:
+        """Delete all but the newest `keep` checkpoints of `task_id` written for `reason`."""
+        if keep <= 0:
+            return []
+        mine = [r for r in self.list() if r.get("task_id") == task_id and r.get("reason") == reason]
+        removed = []
+        for record in mine[:-keep]:
+            for suffix in (".json", ".safetensors"):  # JSON first: the pair stops being listed at once
+                (self.directory / f"{record['id']}{suffix}").unlink(missing_ok=True)
+            removed.append(record["id"])
+        return removed
+
     def list(self) -> list[dict[str, Any]]:
         if not self.directory.is_dir():
             return []

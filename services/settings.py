@@ -30,6 +30,7 @@ class Settings(BaseSettings):
     # agent
     checkpoint_dir: Path = Path("checkpoints")
     autosave_seconds: float = 0.0  # 0 disables periodic checkpoints
+    keep_autosaves: int = 10  # per task; older autosaves are deleted (0 keeps all)
     max_payload_bytes: int = 4 * 1024 * 1024
     default_task: str = "docking"
 

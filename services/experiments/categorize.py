@@ -298,7 +298,8 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
             "repeats": repeats, "conditions": conditions, "training": training}
 
 
-def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=print) -> dict[str, Any]:
+def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=print,
+        noise_repeats: int = 20) -> dict[str, Any]:
     import torch  # noqa: F401  (sklearn/torch threads: keep to one core on the shared machine)
 
     torch.set_num_threads(1)
@@ -307,8 +308,10 @@ def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=pri
     out.mkdir(parents=True, exist_ok=True)
     data = _dataset(dataset, seed, echo)
     start = time.perf_counter()
-    runner = {1: run_exp1, 2: run_exp2, 3: run_exp3}[exp]
-    result = runner(data, seed, max_epochs, out)
+    if exp == 3:
+        result = run_exp3(data, seed, max_epochs, out, repeats=noise_repeats)
+    else:
+        result = (run_exp1 if exp == 1 else run_exp2)(data, seed, max_epochs, out)
     result.update({"seed": seed, "dataset": str(dataset), "dataset_meta": data["meta"],
                    "wall_seconds": time.perf_counter() - start})
     path = out / f"categorize-exp{exp}.json"
@@ -338,8 +341,9 @@ def register(groups) -> None:
         seed: int = typer.Option(0),
         max_epochs: int = typer.Option(100_000, help="cap on RNNPB storage epochs"),
         out: Path = typer.Option(Path("results")),
+        noise_repeats: int = typer.Option(20, help="Exp. 3: noisy series per prototype and level"),
     ) -> None:
         """Categorize bricks with the RNNPB (thesis Sec. 5.4.2-5.4.4)."""
-        result = run(exp, dataset, seed, max_epochs, out, typer.echo)
+        result = run(exp, dataset, seed, max_epochs, out, typer.echo, noise_repeats)
         keys = ("error_rate", "mlp_error_rate", "svc_error_rate", "leave_one_out_error_rate")
         typer.echo(json.dumps({k: result[k] for k in keys if k in result}))

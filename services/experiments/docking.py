@@ -201,8 +201,9 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         "learning": str(run.out / f"{run.tag}-learning.png"),
     }
     result["figures"] = figures
-    plot_receptive_fields(agent, train_env, figures["receptive_fields"], run.tag)
-    plot_trajectories(test[: run.n_trajectories], eval_env, figures["trajectories"], run.tag)
+    plot_receptive_fields(agent, figures["receptive_fields"], run.tag)
+    geometry = eval_env.geometry(test_difficulty) if curriculum else eval_env.geometry()
+    plot_trajectories(test[: run.n_trajectories], geometry, figures["trajectories"], run.tag)
     plot_learning(train_log, probes, figures["learning"], run.tag)
     (run.out / f"{run.tag}.json").write_text(json.dumps(result, indent=2))
     train_env.close()
@@ -214,12 +215,7 @@ def _blocks(values: list[bool], size: int) -> list[float]:
     return [sum(values[i : i + size]) / len(values[i : i + size]) for i in range(0, len(values), size)]
 
 
-def _image_shape(env) -> tuple[int, int]:
-    """(rows, columns) of the 320-pixel input: 10 x 32 unless the env says otherwise."""
-    return tuple(getattr(env, "input_shape", (10, 32)))  # type: ignore[return-value]
-
-
-def plot_receptive_fields(agent, env, path: str, title: str) -> None:
+def plot_receptive_fields(agent, path: str, title: str) -> None:
     """Action units (Q W: what input drives each action) on top, feature units (W) below."""
     import matplotlib
 
@@ -227,7 +223,9 @@ def plot_receptive_fields(agent, env, path: str, title: str) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    shape = _image_shape(env)
+    from sim.preprocess import INPUT_HEIGHT, INPUT_WIDTH
+
+    shape = (INPUT_HEIGHT, INPUT_WIDTH)  # docking_input flattens the 32 x 10 image row by row
     W, Q = agent.W, agent.Q
     n_features, n_actions = W.shape[0], Q.shape[0]
     columns = max(n_actions, min(n_features, 6))
@@ -254,8 +252,12 @@ def plot_receptive_fields(agent, env, path: str, title: str) -> None:
     plt.close(fig)
 
 
-def plot_trajectories(episodes: list[dict[str, Any]], env, path: str, title: str) -> None:
-    """Test trajectories (x, y): greens succeeded, reds failed; docking region and start region."""
+def plot_trajectories(episodes: list[dict[str, Any]], geometry: dict, path: str, title: str) -> None:
+    """Test trajectories (x, y): greens succeeded, reds failed; docking and start regions.
+
+    `geometry` is DockingEnv.geometry(): (x, y) corner lists under "docking_region",
+    "start_region" and "landmark" (the two signs).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -265,9 +267,9 @@ def plot_trajectories(episodes: list[dict[str, Any]], env, path: str, title: str
     fig, ax = plt.subplots(figsize=(6, 6))
     for name, style in (("start_region", dict(fill=False, ls="--", ec="gray")),
                         ("docking_region", dict(fc="gold", ec="orange", alpha=0.8))):
-        polygon = _region(env, name)
-        if polygon is not None:
-            ax.add_patch(plt.Polygon(polygon, closed=True, label=name.replace("_", " "), **style))
+        if name in geometry:
+            corners = [tuple(corner[:2]) for corner in geometry[name]]
+            ax.add_patch(plt.Polygon(corners, closed=True, label=name.replace("_", " "), **style))
     greens = plt.cm.Greens(np.linspace(0.45, 0.95, max(len(episodes), 1)))
     reds = plt.cm.Reds(np.linspace(0.45, 0.95, max(len(episodes), 1)))
     for k, episode in enumerate(episodes):
@@ -275,9 +277,9 @@ def plot_trajectories(episodes: list[dict[str, Any]], env, path: str, title: str
         color = greens[k] if episode["success"] else reds[k]
         ax.plot(xy[:, 0], xy[:, 1], "-", color=color, lw=1)
         ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=3)
-    landmark = getattr(env, "landmark_position", None)
-    if landmark is not None:
-        ax.plot(landmark[0], landmark[1], "^", color="red", ms=10, label="landmark")
+    if "landmark" in geometry:
+        signs = np.array(geometry["landmark"])[:, :2]
+        ax.plot(signs[:, 0], signs[:, 1], "^", color="red", ms=8, label="landmark signs")
     n_ok = sum(e["success"] for e in episodes)
     ax.set_title(f"{title}: {n_ok}/{len(episodes)} test trajectories succeeded", fontsize=9)
     ax.set_xlabel("x (m)")
@@ -288,16 +290,6 @@ def plot_trajectories(episodes: list[dict[str, Any]], env, path: str, title: str
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def _region(env, name: str):
-    """A region polygon ((x, y) corners) from the env's geometry helper, or None if it has none."""
-    geometry = getattr(env, "geometry", None)
-    if callable(geometry):
-        geometry = geometry()
-    if isinstance(geometry, dict) and name in geometry:
-        return [tuple(corner[:2]) for corner in geometry[name]]
-    return None
 
 
 def plot_learning(train_log: list[dict[str, Any]], probes: list[dict[str, Any]], path: str, title: str):

@@ -46,3 +46,12 @@ def test_bad_ids_are_refused(tmp_path):
             store.meta(bad)
     with pytest.raises(FileNotFoundError):
         store.meta("missing")
+
+
+def test_prune_keeps_the_newest_autosaves_only(tmp_path):
+    store = CheckpointStore(tmp_path)
+    manual = store.save("t", {"x": np.zeros(1)}, {"step": 0, "reason": "request"})
+    autos = [store.save("t", {"x": np.zeros(1)}, {"step": i, "reason": "autosave"})["id"] for i in range(5)]
+    removed = store.prune("t", keep=2)
+    assert removed == autos[:3]
+    assert [r["id"] for r in store.list()] == [manual["id"], *autos[3:]]

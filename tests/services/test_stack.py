@@ -135,3 +135,14 @@ def test_classify_validates_its_body(client):
     nan = b'{"series": [[NaN, 0,0,0,0,0,0,0,0,0,0,0,0,0], [0,0,0,0,0,0,0,0,0,0,0,0,0,0]]}'
     response = client.post("/classify", content=nan, headers={"content-type": "application/json"})
     assert response.status_code == 422
+
+
+def test_autosave_writes_and_prunes_checkpoints(client, stack):
+    stack.settings.autosave_seconds = 0.3
+    stack.settings.keep_autosaves = 2
+    create_docking(client, robot="nao-a")
+    autosaves = lambda: [c for c in client.get("/checkpoints").json() if c["reason"] == "autosave"]  # noqa: E731
+    wait_until(lambda: len(autosaves()) >= 2, what="autosaves")
+    first = autosaves()[0]["id"]
+    wait_until(lambda: first not in [c["id"] for c in autosaves()], what="the oldest autosave pruned")
+    assert len(autosaves()) <= 2

@@ -113,3 +113,14 @@ def test_pending_partial_steps_are_bounded():
     for step in range(100):
         task.offer_sensor(sample("a", 0, step))
     assert len(task._pending) <= 9
+
+
+def test_drop_counter_caps_robot_labels():
+    from services.bus import DropCounter
+
+    counter = DropCounter("test")
+    for i in range(DropCounter.MAX_ROBOT_LABELS + 50):
+        counter.drop("unknown_robot", f"ghost-{i}", "x")
+    robots = {row["robot"] for row in counter.as_list()}
+    assert len(robots) == DropCounter.MAX_ROBOT_LABELS + 1 and "_other" in robots
+    assert sum(row["count"] for row in counter.as_list()) == DropCounter.MAX_ROBOT_LABELS + 50

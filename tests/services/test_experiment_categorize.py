@@ -1,0 +1,108 @@
+"""A few-trial brick recording, the three categorization experiments in miniature, the task kind,
+and POST /classify through the running stack."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.conftest import wait_until
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One trial per brick (8 trials), then Exp. 1 and 2 with a short training."""
+    from services.experiments import categorize as exp
+
+    root = tmp_path_factory.mktemp("categorize")
+    dataset = root / "bricks.npz"
+    exp.save_dataset(dataset, exp.record_dataset(trials_per_category=1, seed=0))
+    out = root / "results"
+    results = {k: exp.run(k, dataset, seed=0, max_epochs=150, out=out, echo=lambda *_: None, noise_repeats=2)
+               for k in (1, 2, 3)}
+    return dataset, out, results
+
+
+def test_dataset_file_holds_the_documented_arrays(recorded):
+    from services.experiments.categorize import load_dataset
+
+    dataset, _, _ = recorded
+    data = load_dataset(dataset)
+    assert data["series"].shape == (8, 14, 2)
+    assert sorted(data["labels"]) == sorted(f"{w}-{s}" for w in ("light", "heavy")
+                                            for s in ("circle", "star", "rectangle", "triangle"))
+    assert np.all(np.abs(data["series"]) <= 0.5)
+    assert data["hu1"].shape == (8, 14) and data["torque"].shape == (8, 14)
+    assert data["meta"]["seed"] == 0 and data["meta"]["physics_steps"] > 8 * 14 * 100
+    assert len(set(data["trial_seeds"].tolist())) == 8
+
+
+def test_load_dataset_refuses_other_files(tmp_path):
+    from services.experiments.categorize import load_dataset
+
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(ValueError):
+        load_dataset(other)
+    with pytest.raises(ValueError):
+        load_dataset(tmp_path / "missing.npz")
+
+
+def test_experiments_write_json_and_figures(recorded):
+    _, out, results = recorded
+    one = json.loads((out / "categorize-exp1.json").read_text())
+    for key in ("error_rate", "mlp_error_rate", "svc_error_rate", "denoise_accuracy", "imagery_mse"):
+        assert key in one
+    assert 0.0 <= one["error_rate"] <= 1.0 and one["n_trials"] == 8
+    assert len(one["prototype_pbs"]) == 8
+    two = json.loads((out / "categorize-exp2.json").read_text())
+    assert two["trained"] == ["light-circle", "heavy-triangle"] and 0.0 <= two["error_rate"] <= 1.0
+    three = json.loads((out / "categorize-exp3.json").read_text())
+    assert set(three["conditions"]) == {"vision", "both"}
+    assert all(0.0 <= level["linear_separability"] <= 1.0 for level in three["conditions"]["both"])
+    for name in ("exp1-pb-space", "exp1-retrieval", "exp1-recognition", "prototypes", "exp2-pb-space",
+                 "exp2-generation", "exp3-noise-vision", "exp3-noise-both"):
+        png = out / f"categorize-{name}.png"
+        assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert (out / "categorize-classifier.safetensors").exists()
+
+
+def test_saved_classifier_loads_and_refuses_bad_series(recorded):
+    from services.experiments.categorize import load_dataset
+    from services.tasks.categorization import KIND, load_classifier
+
+    dataset, out, results = recorded
+    classifier = load_classifier(out / "categorize-classifier.safetensors")
+    series = load_dataset(dataset)["series"][0]
+    answer = KIND.classify(classifier, {"series": series.T.tolist()})
+    assert answer["label"] in results[1]["labels"] and len(answer["distances"]) == 8
+    with pytest.raises(ValueError):
+        KIND.classify(classifier, {"series": [[0.0] * 13, [0.0] * 13]})
+    with pytest.raises(ValueError):
+        load_classifier(dataset)  # not a classifier
+    with pytest.raises(ValueError):
+        KIND.check_params({"brick": "heavy-cube"})
+    assert KIND.check_params({})["brick"] is None
+
+
+def test_classify_through_http(recorded, client, stack):
+    dataset, out, _ = recorded
+    from services.experiments.categorize import load_dataset
+
+    series = load_dataset(dataset)["series"]
+    model = str(out / "categorize-classifier.safetensors")
+    response = client.post("/tasks", json={"kind": "categorization", "robot_id": "nao-c",
+                                           "params": {"brick": "heavy-star", "model": model}})
+    assert response.status_code == 201, response.text
+    answer = client.post("/classify", json={"series": series[3].T.tolist()})
+    assert answer.status_code == 200, answer.text
+    body = answer.json()
+    assert {"label", "pb", "distances", "recognition_steps"} <= set(body) and len(body["distances"]) == 8
+    short = client.post("/classify", json={"series": [[0.0] * 13, [0.0] * 13]})
+    assert short.status_code == 422
+    # the robot's trial streams in; its online recognition answers for the robot
+    held = wait_until(lambda: (r := client.post("/classify", json={"robot_id": "nao-c"})).status_code == 200 and r,
+                      timeout=90, what="an online recognition of the robot's brick")
+    assert held.json()["source"] == "robot" and held.json()["label"] in body["distances"]

@@ -1,0 +1,49 @@
+"""Smoke run of `enact experiment docking` through its Typer command on the real DockingEnv."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+from typer.testing import CliRunner
+
+from services.experiments import CommandGroups
+from services.experiments.docking import DockingRun, register
+
+
+def make_app() -> typer.Typer:
+    app, experiment, dataset = typer.Typer(), typer.Typer(), typer.Typer()
+    app.add_typer(experiment, name="experiment")
+    app.add_typer(dataset, name="dataset")
+    register(CommandGroups(experiment=experiment, dataset=dataset))
+    return app
+
+
+def test_short_simple_run_writes_json_and_figures(tmp_path):
+    args = ["experiment", "docking", "--scenario", "simple", "--seed", "3", "--train-trials", "4",
+            "--test-trials", "3", "--probe-trials", "2", "--out", str(tmp_path)]
+    result = CliRunner().invoke(make_app(), args)
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    data = json.loads((tmp_path / "docking-simple.json").read_text())
+    for key in ("train_trials", "test_trials", "test_success_rate", "rewards_until_perfect",
+                "wall_seconds", "config", "seed"):
+        assert key in data
+    assert data["seed"] == 3 and data["test_trials"] == 3
+    assert 1 <= data["train_trials"] <= 4
+    assert 0.0 <= data["test_success_rate"] <= 1.0
+    assert data["config"]["n_features"] == 4 and data["config"]["beta_s"] == 100.0
+    assert data["steps"] > 0 and data["agent_us_per_step"] > 0
+    for name in ("receptive-fields", "trajectories", "learning"):
+        png = tmp_path / f"docking-simple-{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bad_options_are_refused(tmp_path):
+    result = CliRunner().invoke(
+        make_app(), ["experiment", "docking", "--scenario", "medium", "--out", str(tmp_path)]
+    )
+    assert result.exit_code != 0
+    assert "scenario" in result.output
+    assert not list(tmp_path.iterdir())
+    run = DockingRun(scenario="complex", turn_actions=True, rule="local")
+    assert (run.train_trials, run.test_trials, run.tag) == (2000, 725, "docking-complex-turns-local")
