@@ -41,8 +41,9 @@ NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # ----------------------------------------------------------------------------------- data set
 
 
-def record_dataset(trials_per_category: int = 10, seed: int = 0, echo=None) -> dict[str, np.ndarray]:
-    """Record trials_per_category trials of each brick; returns the arrays of the .npz file."""
+def record_dataset(trials_per_category: int = 10, seed: int = 0, echo=None, config=None) -> dict[str, np.ndarray]:
+    """Record trials_per_category trials of each brick; returns the arrays of the .npz file.
+    `config` (a sim.bricks.TrialConfig) defaults to the standard trial."""
     from dataclasses import asdict
 
     from sim.brick_shapes import LABELS, Brick
@@ -52,7 +53,7 @@ def record_dataset(trials_per_category: int = 10, seed: int = 0, echo=None) -> d
 
     if not 1 <= trials_per_category <= 1000:
         raise ValueError("trials_per_category must be within 1..1000")
-    env = BrickEnv()
+    env = BrickEnv(config=config)
     start = time.perf_counter()
     rows: dict[str, list] = {k: [] for k in ("series", "labels", "shapes", "weights", "hu1", "torque", "trial_seeds")}
     try:

@@ -13,12 +13,17 @@ from tests.conftest import wait_until
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """One trial per brick (8 trials), then Exp. 1 and 2 with a short training."""
+    """One trial per brick (8 trials, movements and pauses shortened to 0.25 s to save time),
+    then Exp. 1, 2 and 3 with a short training."""
+    from dataclasses import replace
+
     from services.experiments import categorize as exp
+    from sim.bricks import TrialConfig
 
     root = tmp_path_factory.mktemp("categorize")
     dataset = root / "bricks.npz"
-    exp.save_dataset(dataset, exp.record_dataset(trials_per_category=1, seed=0))
+    fast = replace(TrialConfig(), move_seconds=0.25, pause_seconds=0.25, settle_seconds=0.2)
+    exp.save_dataset(dataset, exp.record_dataset(trials_per_category=1, seed=0, config=fast))
     out = root / "results"
     results = {k: exp.run(k, dataset, seed=0, max_epochs=150, out=out, echo=lambda *_: None, noise_repeats=2)
                for k in (1, 2, 3)}
@@ -36,6 +41,7 @@ def test_dataset_file_holds_the_documented_arrays(recorded):
     assert np.all(np.abs(data["series"]) <= 0.5)
     assert data["hu1"].shape == (8, 14) and data["torque"].shape == (8, 14)
     assert data["meta"]["seed"] == 0 and data["meta"]["physics_steps"] > 8 * 14 * 100
+    assert data["meta"]["trial_config"]["move_seconds"] == 0.25
     assert len(set(data["trial_seeds"].tolist())) == 8
 
 
