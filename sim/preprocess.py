@@ -55,10 +55,10 @@ def roi_box(height: int, width: int) -> tuple[int, int, int, int]:
 def red_mask(rgb: np.ndarray) -> np.ndarray:
     """uint8 mask (255 = landmark red) of an RGB uint8 image."""
     hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
-    hue, saturation, value = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    red_hue = (hue <= RED_HUE_HALF_DEG) | (hue >= 180 - RED_HUE_HALF_DEG)
-    red = red_hue & (saturation >= MIN_SATURATION) & (value >= MIN_VALUE)
-    return red.astype(np.uint8) * 255
+    # red wraps around hue 0 (OpenCV hue runs 0..179): two bands, one on each side
+    low = cv2.inRange(hsv, (0, MIN_SATURATION, MIN_VALUE), (RED_HUE_HALF_DEG, 255, 255))
+    high = cv2.inRange(hsv, (180 - RED_HUE_HALF_DEG, MIN_SATURATION, MIN_VALUE), (180, 255, 255))
+    return cv2.bitwise_or(low, high)
 
 
 def docking_input(frame: np.ndarray) -> np.ndarray:

@@ -107,3 +107,16 @@ def test_roi_overlay_draws_a_dotted_white_border_only():
     np.testing.assert_array_equal(frame, _frame())  # the input is untouched
     with pytest.raises(ValueError):
         roi_overlay(frame, dash=0)
+
+
+def test_red_mask_matches_its_definition_on_random_pixels():
+    import cv2
+
+    from sim.preprocess import MIN_SATURATION, MIN_VALUE, RED_HUE_HALF_DEG
+
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (60, 160, 3), dtype=np.uint8)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV).astype(int)
+    hue, sat, val = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    expected = ((hue <= RED_HUE_HALF_DEG) | (hue >= 180 - RED_HUE_HALF_DEG)) & (sat >= MIN_SATURATION) & (val >= MIN_VALUE)
+    np.testing.assert_array_equal(red_mask(rgb) > 0, expected)
