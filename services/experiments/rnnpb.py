@@ -92,6 +92,17 @@ def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: i
                               "step_definition": "one full-batch forward-backward BPTT pass over both sequences "
                                                  "plus one update of the weights and PBs (docs/rnnpb.md)",
                               "config_adaptive": adaptive.to_dict(), "config_classical": classical.to_dict()}
+    # Wall time of single runs, as a user trains one network; the two algorithms alternate so
+    # that load from other processes on the shared machine hits both alike.
+    timings: dict[str, tuple[list[float], list[int]]] = {"adaptive": ([], []), "classical": ([], [])}
+    for i, s in enumerate(seeds[: max(timing_runs, classical_timing_runs)]):
+        for name, config, limit in (("adaptive", adaptive, timing_runs), ("classical", classical, classical_timing_runs)):
+            if i < limit:
+                net = RNNPB(config, seed=s)
+                start = time.perf_counter()
+                result = net.train(data, max_epochs=max_steps)
+                timings[name][0].append(time.perf_counter() - start)
+                timings[name][1].append(result.steps)
     per_algo: dict[str, dict[str, Any]] = {}
     for name, config in (("adaptive", adaptive), ("classical", classical)):
         start = time.perf_counter()
@@ -101,13 +112,7 @@ def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: i
         retrieval_mse = np.mean((generated[:, :, 1:] - data[None, :, 1:]) ** 2, axis=(2, 3))  # (runs, 2)
         recognition = [_recognition_steps(config, ens.params[r], data) for r in range(runs)]
         rec_steps = np.array([r[0].mean() for r in recognition])
-        walls, single_steps = [], []
-        for s in seeds[: timing_runs if name == "adaptive" else classical_timing_runs]:
-            net = RNNPB(config, seed=s)
-            start = time.perf_counter()
-            result = net.train(data, max_epochs=max_steps)
-            walls.append(time.perf_counter() - start)
-            single_steps.append(result.steps)
+        walls, single_steps = timings[name]
         per_algo[name] = {"ens": ens, "retrieval_mse": retrieval_mse, "rec_steps": rec_steps, "walls": walls}
         report[name] = {
             "steps": _stats(ens.steps), "steps_median": float(np.median(ens.steps)),
