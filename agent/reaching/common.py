@@ -46,9 +46,16 @@ def adapt_rates(eta: torch.Tensor, previous_delta: torch.Tensor, delta: torch.Te
 
 
 def sample_softmax(logits: torch.Tensor, beta: float, generator: torch.Generator) -> torch.Tensor:
-    """One index per row drawn from softmax(beta * logits) (Eq. 4.5 / 4.13 / 4.23)."""
+    """One index per row drawn from softmax(beta * logits) (Eq. 4.5 / 4.13 / 4.23).
+
+    Inverse-CDF sampling: one uniform number per row; several times cheaper than
+    torch.multinomial for the small batches here.
+    """
     probabilities = torch.softmax(beta * logits, dim=-1)
-    return torch.multinomial(probabilities, 1, generator=generator).squeeze(-1)
+    cumulative = torch.cumsum(probabilities, dim=-1)
+    u = torch.rand(logits.shape[:-1] + (1,), generator=generator, device=logits.device, dtype=cumulative.dtype)
+    index = (cumulative < u * cumulative[..., -1:]).sum(dim=-1)
+    return torch.clamp(index, max=logits.shape[-1] - 1)
 
 
 def check_positive(name: str, value: float) -> None:

@@ -1,0 +1,74 @@
+import pytest
+import torch
+
+from agent.reaching.train import train_until_converged
+from agent.reaching.unsupervised import UnsupervisedConfig, UnsupervisedThenRL, unsupervised_weight_count
+from sim.reaching import BatchedReachingWorld, GridGeometry
+
+torch.set_num_threads(1)
+
+
+def _make(size=3, runs=4, seed=0, **overrides):
+    gen = torch.Generator().manual_seed(seed)
+    world = BatchedReachingWorld(size, runs, generator=gen)
+    learner = UnsupervisedThenRL(world.next_cell, world.correct_action, runs, UnsupervisedConfig(**overrides), generator=gen)
+    return learner, world, gen
+
+
+@pytest.mark.parametrize("size,weights", [(2, 225), (3, 2_650), (4, 14_945), (5, 57_186)])
+def test_weight_counts_match_table_4_1(size, weights):
+    geo = GridGeometry(size, size)
+    assert unsupervised_weight_count(geo.cells, geo.actions) == weights
+
+
+def test_lazy_step_equals_dense_eq_4_21():
+    learner, world, gen = _make(runs=3, som_iterations=50)
+    correct = world.correct_action
+    for _ in range(40):
+        W_before = learner.W.clone()
+        sigma = learner.sigma()
+        state = gen.get_state()
+        learner.som_step()
+        gen.set_state(state)  # replay the draws of that step
+        hand = torch.randint(9, (3,), generator=gen)
+        obj = torch.randint(9, (3,), generator=gen)
+        pick = torch.rand(3, generator=gen)
+        expected = W_before.clone()
+        for r in range(3):
+            h = W_before[r, hand[r], obj[r]]  # Eq. 4.17
+            m = int(h.argmax())  # Eq. 4.18
+            i = torch.arange(25, dtype=torch.float32)
+            gauss = torch.exp(-((i - m) ** 2) / (2 * sigma**2))
+            s = h * gauss / gauss.sum()  # Eq. 4.19-4.20
+            move = correct[hand[r], obj[r]]
+            hands = [c for c in range(9) if world.next_cell[c, move] >= 0]
+            h2 = hands[int(pick[r] * len(hands))]
+            o2 = int(world.next_cell[h2, move])
+            assert correct[h2, o2] == move  # same relative position
+            target = torch.zeros(9, 9)
+            target[h2, o2] = 1.0
+            expected[r] += 0.5 * s[None, None, :] * (target[:, :, None] - W_before[r])  # Eq. 4.21
+        assert torch.allclose(learner.W, expected, atol=1e-5)
+
+
+def test_sigma_decays_linearly_from_2_to_0_01():
+    learner, _, _ = _make(som_iterations=101)
+    sigmas = []
+    for _ in range(101):
+        sigmas.append(learner.sigma())
+        learner.som_step()
+    assert sigmas[0] == pytest.approx(2.0) and sigmas[-1] == pytest.approx(0.01)
+    assert sigmas[50] == pytest.approx((2.0 + 0.01) / 2)
+
+
+def test_rl_after_som_learns_most_pairs_but_not_all():
+    learner, world, _ = _make(size=3, runs=8, seed=2)
+    with pytest.raises(ValueError):
+        learner.act(world.hand, world.object)
+    for _ in range(learner.som_iterations):
+        learner.som_step()
+    learner.finish_som()
+    result = train_until_converged(learner, world, max_iterations=40_000, check_every=200, patience=4_000)
+    assert bool(result.converged.all())
+    mean_error = float(result.error_rate.mean())
+    assert 0.0 < mean_error < 0.3  # the thesis: 5 % on 3 x 3, never perfect
