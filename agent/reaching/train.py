@@ -103,7 +103,8 @@ def train_until_converged(
                 final_error[settled] = errors[settled]
             still_open = torch.isnan(iterations)
             final_error[still_open] = errors[still_open]
-            if stop_when_done and not bool(still_open.any()) and t >= (snapshot_at[-1] if snapshot_at else 0):
+            if stop_when_done and not bool(still_open.any()):
                 break
     result.total_iterations = t
+    result.snapshots[t] = learner.snapshot()  # the final weights
     return result
