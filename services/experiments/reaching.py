@@ -272,14 +272,52 @@ def register(groups) -> None:
 
     @groups.experiment.command("reaching-nao")
     def reaching_nao(
-        size: int = typer.Option(3), arch: str = typer.Option("cubic", help="unified | cubic"),
-        seed: int = typer.Option(0), out: Path = typer.Option(Path("results")),
+        size: int = typer.Option(3, help="world size N, 2..8"),
+        arch: str = typer.Option("cubic", help="unified | cubic | unsupervised"),
+        runs: int = typer.Option(5, help="independent learned policies, each executed on the arm"),
+        seed: int = typer.Option(0),
+        settle_steps: int = typer.Option(0, help="0: kinematic execution; else physics steps per move"),
+        out: Path = typer.Option(Path("results")),
     ) -> None:
-        """Learn the grid, then execute the greedy move of every reachable pair on the simulated arm."""
-        from sim.nao_arm import evaluate_on_nao
-
-        record = evaluate_on_nao(size, arch, seed=seed, build=build, out=out)
+        """Learn the grid (batched, abstract world), then run every policy on the simulated arm."""
+        try:
+            record = run_on_nao(size, arch, runs, seed=seed, settle_steps=settle_steps, out=out)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
         typer.echo(json.dumps({k: v for k, v in record.items() if not isinstance(v, list)}))
+
+
+def run_on_nao(size: int, arch: str, runs: int, *, seed: int = 0, settle_steps: int = 0,
+               out: Path = Path("results")) -> dict[str, Any]:
+    """Reach success on the PyBullet Nao of `runs` policies learned on the abstract grid."""
+    import torch
+
+    from agent.reaching.train import train_until_converged
+    from sim.nao_arm import execute_policy
+
+    torch.set_num_threads(1)
+    world, learner, _ = build(arch, size, runs, seed=seed, device="cpu")
+    if arch == "unsupervised":
+        for _ in range(learner.som_iterations):
+            learner.som_step()
+        learner.finish_som()
+    cap, check_every = _budget(arch, size)
+    train_until_converged(learner, world, max_iterations=cap, check_every=check_every,
+                          patience=20 * check_every if arch == "unsupervised" else None)
+    policies = learner.greedy().cpu().numpy()
+    grid_errors = [float((policy != world.correct_action.cpu().numpy()).mean()) for policy in policies]
+    trials = [execute_policy(policy, size, settle_steps=settle_steps) for policy in policies]
+    successes = sum(t["successes"] for t in trials)
+    pairs = sum(t["pairs"] for t in trials)
+    record = {"arch": arch, "size": size, "runs": runs, "seed": seed, "settle_steps": settle_steps,
+              "reachable_cells": trials[0]["reachable_cells"], "cells": trials[0]["cells"],
+              "pairs_per_run": trials[0]["pairs"], "success_rate": successes / pairs,
+              "success_rates": [t["success_rate"] for t in trials], "grid_error_rates": grid_errors,
+              "misplaced_starts": sum(t["misplaced_starts"] for t in trials),
+              "failures": [t["failures"] for t in trials]}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"reaching-nao-{arch}-{size}x{size}.json").write_text(json.dumps(record, indent=1))
+    return record
 
 
 def _cuda() -> bool:
