@@ -115,6 +115,7 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
     extra = learner.som_iterations if arch == "unsupervised" else 0
     suffix = "".join(s for s, on in (("-no-adaptive", arch == "unified" and not adaptive),
                                      ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
+    suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
     stem = f"reaching-{arch}-{size}x{size}{suffix}"
     record = {
         "arch": arch, "size": size, "weights": learner.weight_count, "runs": runs, "seed": seed,
