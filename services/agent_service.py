@@ -156,7 +156,11 @@ class AgentService:
                 raise Rejected(*problem)
         except Rejected as exc:
             return self._drop(task, exc)
-        self._advance(task, task.offer_sensor(sample))
+        try:
+            motor = task.offer_sensor(sample)
+        except ValueError as exc:  # the task kind or learner refused the step's values
+            return self._drop(task, Rejected("bad_values", str(exc)))
+        self._advance(task, motor)
 
     def _on_event(self, key: str, payload: bytes, _kind: Any) -> None:
         robot = self._robot_of(key)
@@ -167,7 +171,11 @@ class AgentService:
             event = wire.decode_event(payload, robot=robot, max_bytes=self.settings.max_payload_bytes)
         except Rejected as exc:
             return self._drop(task, exc)
-        self._advance(task, task.offer_event(event))
+        try:
+            motor = task.offer_event(event)
+        except ValueError as exc:
+            return self._drop(task, Rejected("bad_values", str(exc)))
+        self._advance(task, motor)
 
     def _drop(self, task: Task, exc: Rejected) -> None:
         self.drops.drop(exc.reason, task.robot_id, exc.detail)

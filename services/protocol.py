@@ -37,6 +37,7 @@ REASONS = (
     "bad_dtype",
     "bad_shape",
     "non_finite",
+    "bad_values",
     "bad_command",
 )
 DTYPES = ("uint8", "int32", "int64", "float32", "float64")

@@ -56,6 +56,7 @@ class Task:
     # --- message intake --------------------------------------------------------------------
 
     def offer_event(self, event: Event) -> dict[str, Any] | None:
+        """Raises ValueError when the completed step's values do not fit the task (nothing learned)."""
         if event.type == "episode_end":
             return None  # bookkeeping already happened on the terminal step
         return self._offer((event.episode, event.step), event=event)
@@ -81,9 +82,9 @@ class Task:
         del self._pending[key]
         for older in [k for k in self._pending if k < key]:
             del self._pending[older]
-        self._last_key = key
-        self._last_motor = self._step(pending.event, pending.samples)
-        return self._last_motor
+        motor = self._step(pending.event, pending.samples)  # ValueError: the step is not taken
+        self._last_key, self._last_motor = key, motor
+        return motor
 
     # --- learning --------------------------------------------------------------------------
 

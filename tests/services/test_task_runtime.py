@@ -124,3 +124,24 @@ def test_drop_counter_caps_robot_labels():
     robots = {row["robot"] for row in counter.as_list()}
     assert len(robots) == DropCounter.MAX_ROBOT_LABELS + 1 and "_other" in robots
     assert sum(row["count"] for row in counter.as_list()) == DropCounter.MAX_ROBOT_LABELS + 50
+
+
+def test_a_step_whose_values_are_refused_is_not_taken_and_can_be_resent():
+    def picky(samples):
+        if samples["a"][0] < 0:
+            raise ValueError("negative")
+        return samples["a"] + samples["b"]
+
+    from dataclasses import replace
+
+    task = Task("t", replace(KIND, observation=picky), "r", {}, 0, RecordingLearner())
+    task.offer_event(event("episode_start", 0, 0))
+    task.offer_sensor(sample("b", 0, 0))
+    import pytest
+
+    with pytest.raises(ValueError):
+        task.offer_sensor(sample("a", 0, 0, -1.0))
+    assert task.learner.calls == [] and task._last_key is None
+    task.offer_event(event("episode_start", 0, 0))
+    task.offer_sensor(sample("b", 0, 0))
+    assert task.offer_sensor(sample("a", 0, 0, 1.0)) is not None

@@ -1,0 +1,46 @@
+"""Each landed task kind runs through the services: create, learn online, checkpoint, restore."""
+
+from __future__ import annotations
+
+import numpy as np
+import zenoh
+from safetensors.numpy import load_file
+
+from services import protocol as wire
+from services.bus import zenoh_config
+from tests.conftest import wait_until
+
+
+def test_reaching_learns_online_checkpoints_and_restores(client, stack):
+    response = client.post("/tasks", json={"kind": "reaching", "robot_id": "arm-1", "params": {"size": 2}})
+    assert response.status_code == 201, response.text
+    task = response.json()
+    assert task["simulated_by"] == "sim-1" and task["params"]["size"] == 2
+    wait_until(lambda: client.get(f"/tasks/{task['id']}").json()["episodes"] >= 20, what="reaching episodes")
+    record = client.post(f"/tasks/{task['id']}/checkpoints").json()
+    saved = load_file(stack.settings.checkpoint_dir / f"{record['id']}.safetensors")
+    assert saved and all(np.all(np.isfinite(v)) for v in saved.values() if v.dtype.kind == "f")
+    restored = client.post(f"/tasks/{task['id']}/restore", json={"checkpoint_id": record["id"]})
+    assert restored.status_code == 200 and restored.json()["restored_from"] == record["id"]
+    # a docking checkpoint cannot go into a reaching task
+    dock = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-k"}).json()
+    dock_record = client.post(f"/tasks/{dock['id']}/checkpoints").json()
+    refused = client.post(f"/tasks/{task['id']}/restore", json={"checkpoint_id": dock_record["id"]})
+    assert refused.status_code == 409 and "docking" in refused.json()["detail"]
+
+
+def test_reaching_cells_outside_the_grid_are_dropped_as_bad_values(client, stack):
+    session = zenoh.open(zenoh_config("peer", [], [stack.endpoints["agent"], stack.endpoints["api"]]))
+    token = session.liveliness().declare_token(wire.robot_token_key("arm-x"))
+    try:
+        wait_until(lambda: any(r["robot_id"] == "arm-x" for r in client.get("/robots").json()), what="robot")
+        task = client.post("/tasks", json={"kind": "reaching", "robot_id": "arm-x", "params": {"size": 2}}).json()
+        session.put(wire.events_key("arm-x"), wire.encode_event(wire.Event("arm-x", "episode_start", 0, 0), seq=1))
+        session.put(wire.sensor_key("arm-x", "cells"), wire.encode_sensor(
+            "arm-x", "cells", np.array([0, 0, 9, 9], np.int32), seq=2, episode=0, step=0))
+        state = wait_until(lambda: (s := client.get(f"/tasks/{task['id']}").json())["dropped"] and s,
+                           what="bad_values drop")
+        assert state["dropped"] == {"bad_values": 1} and state["steps"] == 0
+    finally:
+        token.undeclare()
+        session.close()
