@@ -146,3 +146,12 @@ def test_autosave_writes_and_prunes_checkpoints(client, stack):
     first = autosaves()[0]["id"]
     wait_until(lambda: first not in [c["id"] for c in autosaves()], what="the oldest autosave pruned")
     assert len(autosaves()) <= 2
+
+
+def test_openapi_documents_every_route(client):
+    spec = client.get("/openapi.json").json()
+    for path in ("/tasks", "/tasks/{task_id}", "/tasks/{task_id}/stop", "/tasks/{task_id}/resume",
+                 "/tasks/{task_id}/checkpoints", "/tasks/{task_id}/restore", "/checkpoints", "/classify",
+                 "/robots", "/healthz", "/metrics"):
+        assert path in spec["paths"], path
+    assert client.get("/docs").status_code == 200
