@@ -262,6 +262,7 @@ def run_rotating_eight(runs: int, seed: int, max_steps: int, closed_loop: bool, 
             "spearman_generated_rotation": float(stats.spearmanr(test_thetas[inner], rotation)[0]),
             "generated_mse_vs_eq_5_8": gen_mse.tolist(),
         })
+        results[-1]["denoise"] = _denoise_check(net, train_data, np.random.default_rng(seed + r))
         nets.append((net, unseen, generated))
     ordered = [abs(r["spearman_pb_theta_90_180"]) >= 0.9 for r in results]
     report = {
@@ -271,12 +272,33 @@ def run_rotating_eight(runs: int, seed: int, max_steps: int, closed_loop: bool, 
         "retrieval_mse_mean": float(np.mean([r["retrieval_mse"] for r in results])),
         "generated_mse_mean": float(np.mean([r["generated_mse_vs_eq_5_8"] for r in results])),
         "wall_seconds_mean": float(np.mean([r["wall_seconds"] for r in results])),
+        "denoise_correct_fraction": {str(row["noise"]): float(np.mean([r["denoise"][k]["correct_fraction"] for r in results]))
+                                     for k, row in enumerate(results[0]["denoise"])},
         "thesis": {"trained_pb": [-0.01107, -0.65604], "recognition_error": [0.0005, 0.002], "training_hours": 14},
     }
     out.mkdir(parents=True, exist_ok=True)
     _plot_eight(nets[0], train_data, test_thetas, inner, out)
     (out / "rotating-eight.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+def _denoise_check(net, clean, rng, levels=(0.05, 0.1, 0.2), draws: int = 5) -> list[dict[str, float]]:
+    """Ch. 6 de-noising: uniform noise of +-level on a stored sequence; is the right one returned?"""
+    import numpy as np
+
+    rows = []
+    for level in levels:
+        correct, noisy_mse, clean_mse = [], [], []
+        for i, seq in enumerate(clean):
+            for _ in range(draws):
+                noisy = seq + rng.uniform(-level, level, size=seq.shape)
+                out = net.denoise(noisy)
+                correct.append(out.index == i)
+                noisy_mse.append(float(np.mean((noisy - seq) ** 2)))
+                clean_mse.append(float(np.mean((out.sequence - seq) ** 2)))
+        rows.append({"noise": level, "correct_fraction": float(np.mean(correct)),
+                     "noisy_mse": float(np.mean(noisy_mse)), "denoised_mse": float(np.mean(clean_mse))})
+    return rows
 
 
 def _plot_eight(first, train_data, test_thetas, inner, out: Path) -> None:

@@ -53,6 +53,8 @@ def test_rotating_eight_writes_report_and_figures(tmp_path):
     assert len(result["test_pb"]) == len(result["test_thetas"])
     assert len(result["generated_rotation_deg"]) == len(result["generated_thetas"]) > 0
     assert -1.0 <= report["results"][0]["spearman_pb_theta_90_180"] <= 1.0
+    assert [row["noise"] for row in result["denoise"]] == [0.05, 0.1, 0.2]
+    assert set(saved["denoise_correct_fraction"]) == {"0.05", "0.1", "0.2"}
     for name in ("data", "pb", "generated"):
         assert (tmp_path / f"rotating-eight-{name}.png").stat().st_size > 1000
 
