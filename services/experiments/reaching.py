@@ -186,10 +186,14 @@ def _figures(stem: Path, arch: str, world, learner, result, snapshots) -> None:
     times = sorted(snapshots)
     fig, axes = plt.subplots(1, len(times), figsize=(3.2 * len(times), 3.4), squeeze=False)
     for ax, t in zip(axes[0], times):
-        ax.imshow(_mosaic(snapshots[t][key].numpy(), (side, side)), cmap="gray_r")
+        fields = snapshots[t][key]
+        if arch == "unified":  # the learned part of W is a small margin over the random start:
+            fields = torch.softmax(learner.config.beta_state_test * fields, dim=-1)  # show s at test beta
+        ax.imshow(_mosaic(fields.numpy(), (side, side)), cmap="gray_r")
         ax.set(title=f"t = {t:,}", xticks=[], yticks=[])
-    fig.suptitle(f"{arch} {size}x{size}: receptive fields (hand x object) of every "
-                 f"{'action' if arch == 'cubic' else 'state unit'}, run 0")
+    what = {"cubic": "Q of every action", "unified": "state activation (beta_s = 100) of every unit",
+            "unsupervised": "W of every state unit"}[arch]
+    fig.suptitle(f"{arch} {size}x{size}: receptive fields (hand x object), {what}, run 0")
     fig.tight_layout()
     fig.savefig(f"{stem}-fields.png", dpi=120)
     plt.close(fig)
