@@ -78,3 +78,17 @@ def test_reaching_task_kind_round_trip():
         kind.observation({"cells": np.array([0, 0, 9, 0], dtype=np.int32)})
     cubic = kind.make_learner(kind.check_params({"size": 3, "arch": "cubic", "q_rate": 0.3}), 0)
     assert cubic.hyperparameters()["cubic"]["q_rate"] == 0.3
+
+
+def test_reaching_task_kind_on_the_nao_arm():
+    kind = get_kind("reaching")
+    params = kind.check_params({"size": 2, "nao": True, "arch": "cubic"})
+    env = kind.make_world(params, 3)
+    try:
+        obs, _ = env.reset(options={"hand_cell": 0, "object_cell": 1})
+        samples = kind.publish(env, obs)
+        assert samples["cells"].tolist() == [0, 0, 0, 1]
+        _, reward, terminated, _, info = env.step(kind.apply({"action": 5}))  # move (0, +1)
+        assert reward == 1.0 and terminated and info["outcome"] == "reached"
+    finally:
+        env.close()
