@@ -5,7 +5,7 @@ which gives the eight categories. The thesis gives no dimensions; we take toy-br
 
 * every outline has the same perimeter, `PERIMETER` = 0.13 m ("about the same circumference");
 * every prism is `THICKNESS` = 0.02 m deep;
-* circle: radius P / (2 pi); star: five points with inner radius = 0.5 x outer radius; rectangle:
+* circle: radius P / (2 pi); star: five points with inner radius = 0.4 x outer radius; rectangle:
   aspect ratio 2 : 1; triangle: equilateral.
 
 A brick is one PyBullet multibody built from a triangle mesh (TinyRenderer draws programmatic meshes),
@@ -25,7 +25,7 @@ MASSES_KG = {"light": 0.015, "heavy": 0.050}  # Fig. 5.6 caption
 PERIMETER = 0.13  # m, the same for all outlines
 THICKNESS = 0.02  # m, prism depth
 STAR_POINTS = 5
-STAR_INNER_RATIO = 0.5
+STAR_INNER_RATIO = 0.4
 RECTANGLE_ASPECT = 2.0
 CIRCLE_SEGMENTS = 48
 # One colour for all bricks (Sec. 5.3): a saturated yellow, far from the grey robot, the table and the floor.

@@ -27,7 +27,7 @@ MIN_VALUE = 60
 MIN_BLOB_PIXELS = 4  # blobs smaller than this are sensor noise, not brick
 
 HU_LOW = 1.0 / (2.0 * np.pi)
-HU_HIGH = 0.21
+HU_HIGH = 0.22
 
 
 def _check_frame(frame: np.ndarray) -> np.ndarray:

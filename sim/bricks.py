@@ -42,9 +42,9 @@ from sim.brick_shapes import CATEGORIES, LABELS, Brick, create_brick_body
 from sim.brick_vision import first_hu_moment, scale_hu
 from sim.nao import Nao
 
-# Holding pose: upper arm pointing down-forward, forearm bent up so that the brick is held at the
-# height of the chest, right of the centre; the head turned right so that the brick is in the middle
-# of the bottom camera (39.7 deg down) at every step of the sequence.
+# Holding pose: upper arm forward and down, forearm bent across the front of the chest, so that
+# the forearm axis (the wrist turn's axis) is roughly across the bottom camera's line of sight and
+# the brick stays in the bottom camera's view (39.7 deg down) at every step of the sequence.
 HOLD_POSE = {
     "RShoulderPitch": 0.8,
     "RShoulderRoll": -0.3,
@@ -62,11 +62,11 @@ HOLD_POSE = {
 # Where the brick's centre sits in the r_wrist frame: past the gripper frame (0.05775, 0, -0.01213),
 # pinched at its rim by the fingers. The brick is fixed to r_wrist (0.185 kg), not to the gripper
 # link (2e-6 kg), which would make the constraint stiff against nothing.
-GRIP_POINT = (0.05775 + 0.05, 0.0, -0.01213)
+GRIP_POINT = (0.05775 + 0.058, 0.0, -0.01213)
 
 # The face is held inclined to the camera, so that the wrist turn changes the view strongly
 # (face-on views of all shapes have nearly the same first Hu moment).
-FACE_TILT_DEG = 35.0
+FACE_TILT_DEG = 40.0
 
 # Fixed scaling of the shoulder torque (N m) into [-0.5, 0.5], set once from the simulated trials
 # so that the values of all eight bricks span most of the interval (see docs/bricks.md).
@@ -99,8 +99,8 @@ class TrialConfig:
     sample_hz: float = 10.0
     timing_jitter: float = 0.1  # each duration is scaled by U(1 - j, 1 + j)
     grip_offset_m: float = 0.003  # std of the brick's position in the hand, per axis
-    grip_tilt_deg: float = 4.0  # std of its tilt about the two in-plane axes
-    grip_spin_deg: float = 10.0  # std of its rotation about the prism axis
+    grip_tilt_deg: float = 2.0  # std of its tilt about the two in-plane axes
+    grip_spin_deg: float = 5.0  # std of its rotation about the prism axis
     servo_error_deg: float = 0.5  # std of the offset with which each movement ends
     torque_noise: float = 0.01  # N m, std per 10 Hz sample
     torque_bias: float = 0.004  # N m, std of a per-trial sensor offset

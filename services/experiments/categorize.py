@@ -116,10 +116,17 @@ def _dataset(path: Path, seed: int, echo) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------- experiments
 
 
+# RNNPB settings the thesis does not give (Sec. 5.2.6 gives sizes, eta range, xi, gamma = 0.1):
+# the Eq. 5.3 constant and the initial Rprop rate, from a small sweep on the brick prototypes
+# (docs/results.md): with the library defaults (eta 0.01, k = 1) and with k = 5 some runs
+# diverged after some thousand epochs; k = 2 did not, and spread the PBs of the eight prototypes.
+RNNPB_SETTINGS = {"eta_initial": 0.01, "pb_rate_scale": 2.0}
+
+
 def _network(convergence: float, seed: int):
     from agent.rnnpb import RNNPB, RNNPBConfig
 
-    return RNNPB(RNNPBConfig(convergence_mse=convergence), seed=seed)
+    return RNNPB(RNNPBConfig(convergence_mse=convergence, **RNNPB_SETTINGS), seed=seed)
 
 
 def _prototypes(data) -> tuple[list[str], np.ndarray]:
@@ -146,6 +153,14 @@ def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return batch.pb, batch.steps, time.perf_counter() - start
 
 
+def _denoise(net, pbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ch. 6 de-noising, batched: RNNPB.denoise for series already recognised (their PBs given):
+    the nearest stored PB, and the stored series regenerated from it in closed loop."""
+    index = np.argmin(np.linalg.norm(pbs[:, None, :] - net.stored_pb[None], axis=-1), axis=1)
+    clean = net.generate(net.stored_pb[index], 14, net.stored_first_inputs[index])
+    return index, clean
+
+
 def _mse(a, b) -> float:
     return float(np.mean((np.asarray(a) - np.asarray(b)) ** 2))
 
@@ -166,7 +181,7 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     net.reset_recognition()
     continuous = [net.recognize(p) for p in protos]
     # Ch. 6: de-noising of every single trial, imagery of every label
-    denoised = [net.denoise(s) for s in data["series"]]
+    denoised_index, denoised = _denoise(net, pbs)
     proto_of = {k: protos[i] for i, k in enumerate(labels)}
     imagery = {k: net.imagine(references[k], 14) for k in labels}
     star = labels.index("heavy-star")
@@ -191,9 +206,9 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "continuous_recognition_steps": [r.steps for r in continuous],
         "retrieval_mse_heavy_star": _mse(retrieved, protos[star]),
         "imagery_mse": {k: _mse(imagery[k], proto_of[k]) for k in labels},
-        "denoise_accuracy": float(np.mean([labels[d.index] == t for d, t in zip(denoised, data["labels"])])),
+        "denoise_accuracy": float(np.mean([labels[i] == t for i, t in zip(denoised_index, data["labels"])])),
         "denoise_mse_noisy": float(np.mean([_mse(s, proto_of[t]) for s, t in zip(data["series"], data["labels"])])),
-        "denoise_mse_clean": float(np.mean([_mse(d.sequence, proto_of[t]) for d, t in zip(denoised, data["labels"])])),
+        "denoise_mse_clean": float(np.mean([_mse(c, proto_of[t]) for c, t in zip(denoised, data["labels"])])),
         "trial_pbs": pbs.tolist(), "trial_labels": data["labels"].tolist(), "predicted": predicted,
         "thesis": {"error_rate": 0.05, "mlp_error_rate": 0.468, "svc_error_rate": 0.0},
     }
@@ -281,14 +296,14 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
             y = np.array([EXP2_TRAINED.index(n) for n in names])
             separable = SVC(kernel="linear", C=1e6).fit(pbs, y).score(pbs, y)
             nearest = np.mean(np.array(classify_nearest(pbs, refs)) == np.array(names))
-            denoised = [net.denoise(s) for s in noisy]
+            denoised_index, denoised = _denoise(net, pbs)
             levels.append({
                 "level": level, "pbs": pbs.tolist(), "labels": names,
                 "linear_separability": float(separable), "nearest_pb_accuracy": float(nearest),
                 "mean_distance_to_trained_pb": float(np.mean([np.linalg.norm(p - refs[n]) for p, n in zip(pbs, names)])),
-                "denoise_accuracy": float(np.mean([EXP2_TRAINED[d.index] == n for d, n in zip(denoised, names)])),
+                "denoise_accuracy": float(np.mean([EXP2_TRAINED[i] == n for i, n in zip(denoised_index, names)])),
                 "mse_noisy": float(np.mean([_mse(s, clean[n]) for s, n in zip(noisy, names)])),
-                "mse_denoised": float(np.mean([_mse(d.sequence, clean[n]) for d, n in zip(denoised, names)])),
+                "mse_denoised": float(np.mean([_mse(c, clean[n]) for c, n in zip(denoised, names)])),
             })
         conditions[condition] = levels
         figure = "5.15" if condition == "vision" else "5.16"
@@ -313,7 +328,7 @@ def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=pri
         result = run_exp3(data, seed, max_epochs, out, repeats=noise_repeats)
     else:
         result = (run_exp1 if exp == 1 else run_exp2)(data, seed, max_epochs, out)
-    result.update({"seed": seed, "dataset": str(dataset), "dataset_meta": data["meta"],
+    result.update({"seed": seed, "dataset": str(dataset), "dataset_meta": data["meta"], "rnnpb_settings": RNNPB_SETTINGS,
                    "wall_seconds": time.perf_counter() - start})
     path = out / f"categorize-exp{exp}.json"
     path.write_text(json.dumps(result, indent=1))

@@ -127,7 +127,9 @@ def quick_classifier(seed: int, epochs: int = DEFAULT_PROTOTYPE_EPOCHS, online: 
     weights = ["light"] * 4 + ["heavy"]
     prototypes = make_prototypes(series, shapes, weights)
     labels = [k for k in _labels() if k in prototypes]
-    network = RNNPB(RNNPBConfig(), seed=seed)
+    from services.experiments.categorize import RNNPB_SETTINGS
+
+    network = RNNPB(RNNPBConfig(**RNNPB_SETTINGS), seed=seed)
     result = network.train(np.stack([prototypes[k] for k in labels]), max_epochs=epochs)
     return BrickClassifier(network, dict(zip(labels, result.pb)), ClassifierConfig(online=online))
 
