@@ -128,9 +128,11 @@ class RNNPB:
         if not np.all(np.abs(pb_arr) <= GAIN):
             raise ValueError(f"PB values must be finite and within [-{GAIN}, {GAIN}] (Eq. 5.2), got {pb_arr}")
         first = np.asarray(first_input, dtype=np.float64)
-        first = np.broadcast_to(first, (pb_arr.shape[0], self.config.n_input)) if first.ndim <= 2 else first
-        if first.shape != (pb_arr.shape[0], self.config.n_input) or not np.all(np.isfinite(first)):
-            raise ValueError(f"first_input must be finite with shape ({self.config.n_input},) or (K, {self.config.n_input})")
+        wanted = (pb_arr.shape[0], self.config.n_input)
+        if first.shape not in (wanted, wanted[1:]) or not np.all(np.isfinite(first)):
+            raise ValueError(f"first_input must be finite with shape ({self.config.n_input},) or {wanted}, "
+                             f"got {first.shape}")
+        first = np.broadcast_to(first, wanted)
         if int(steps) < 1:
             raise ValueError("steps must be >= 1")
         out = generate_closed_loop(self.layout, self.params[None], pb_arr[None], first, int(steps))[0]

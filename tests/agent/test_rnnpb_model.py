@@ -116,3 +116,12 @@ def test_recognition_rejects_bad_input(trained):
         trained.recognize(np.zeros((11, 1)), pb_init=np.array([5.0]))
     with pytest.raises(ValueError, match="train first"):
         RNNPB(RNNPBConfig(n_input=1, n_pb=1)).denoise(np.zeros((11, 1)))
+
+
+def test_generate_rejects_a_first_input_of_the_wrong_shape(trained):
+    with pytest.raises(ValueError, match="first_input"):
+        trained.generate(np.array([[0.1], [0.2]]), 5, np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="first_input"):
+        trained.generate(np.array([0.1]), 5, np.array([np.nan]))
+    shared = trained.generate(np.array([[0.1], [0.2]]), 5, np.array([0.3]))  # one start for all PBs
+    assert shared.shape == (2, 5, 1) and np.all(shared[:, 0, 0] == 0.3)
