@@ -76,7 +76,8 @@ class EnsembleResult:
     steps: np.ndarray  # (N,) weight updates made
     converged: np.ndarray  # (N,) bool
     final_mse: np.ndarray  # (N, S) training (open-loop) MSE at the last pass
-    mse_history: np.ndarray  # (N, K, S) training MSE every `history_every` steps (NaN once stopped)
+    mse_history: np.ndarray  # (N, K, S) training MSE every `history_every` steps (NaN once stopped;
+    #                          K = max_steps // history_every + 1, at most history_limit)
 
     @property
     def pb(self) -> np.ndarray:
@@ -107,6 +108,7 @@ def train_ensemble(
     max_steps: int,
     optimizer: OptimizerState | None = None,
     history_every: int = 1,
+    history_limit: int | None = None,
 ) -> EnsembleResult:
     """Store `sequences` (S, T, I) in N networks at once; each stops on its own convergence.
 
@@ -114,8 +116,8 @@ def train_ensemble(
     """
     layout = ParamLayout(config.n_input, config.n_hidden, config.n_pb)
     data = check_sequences(sequences, config.n_input)
-    if max_steps < 0 or history_every < 1:
-        raise ValueError("max_steps must be >= 0 and history_every >= 1")
+    if max_steps < 0 or history_every < 1 or (history_limit is not None and history_limit < 1):
+        raise ValueError("max_steps must be >= 0, history_every and history_limit >= 1")
     n = params.shape[0]
     if rho.shape != (n, data.shape[0], config.n_pb):
         raise ValueError(f"rho must have shape {(n, data.shape[0], config.n_pb)}, got {rho.shape}")
@@ -130,7 +132,8 @@ def train_ensemble(
     steps = np.zeros(n, dtype=np.int64)
     converged = np.zeros(n, dtype=bool)
     final_mse = np.full((n, data.shape[0]), np.nan)
-    history = np.full((n, max_steps // history_every + 1, data.shape[0]), np.nan)
+    n_records = max_steps // history_every + 1
+    history = np.full((n, n_records if history_limit is None else min(n_records, history_limit), data.shape[0]), np.nan)
     # Work on compact copies of the still-training networks; write a network back when it stops.
     active = np.arange(n)
     w, r = params.copy(), rho.copy()
@@ -150,7 +153,7 @@ def train_ensemble(
             fp = forward(layout, w, inputs, pb)
         mse = sequence_mse(fp, targets)
         final_mse[active] = mse
-        if step % history_every == 0:
+        if step % history_every == 0 and step // history_every < history.shape[1]:
             history[active, step // history_every] = mse
         done = mse.mean(axis=1) < config.convergence_mse
         converged[active[done]] = True

@@ -106,14 +106,16 @@ def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: i
     per_algo: dict[str, dict[str, Any]] = {}
     for name, config in (("adaptive", adaptive), ("classical", classical)):
         start = time.perf_counter()
-        ens = train_ensemble(config, initial, np.zeros((runs, 2, 1)), data, max_steps, history_every=history_every)
+        every = 1 if name == "adaptive" else history_every  # adaptive runs are short: keep every step
+        ens = train_ensemble(config, initial, np.zeros((runs, 2, 1)), data, max_steps, history_every=every,
+                             history_limit=2001)
         ensemble_wall = time.perf_counter() - start
         generated = generate_closed_loop(layout, ens.params, ens.pb, data[:, 0], data.shape[1])
         retrieval_mse = np.mean((generated[:, :, 1:] - data[None, :, 1:]) ** 2, axis=(2, 3))  # (runs, 2)
         recognition = [_recognition_steps(config, ens.params[r], data) for r in range(runs)]
         rec_steps = np.array([r[0].mean() for r in recognition])
         walls, single_steps = timings[name]
-        per_algo[name] = {"ens": ens, "retrieval_mse": retrieval_mse, "rec_steps": rec_steps, "walls": walls}
+        per_algo[name] = {"history_every": every, "ens": ens, "retrieval_mse": retrieval_mse, "rec_steps": rec_steps, "walls": walls}
         report[name] = {
             "steps": _stats(ens.steps), "steps_median": float(np.median(ens.steps)),
             "converged_fraction": float(ens.converged.mean()),
@@ -147,12 +149,12 @@ def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: i
     if report["adaptive_wall_seconds_mean"] and report["classical_wall_seconds_mean"]:
         report["time_speedup"] = report["classical_wall_seconds_mean"] / report["adaptive_wall_seconds_mean"]
     out.mkdir(parents=True, exist_ok=True)
-    _plot_adaptive(per_algo, data, history_every, out)
+    _plot_adaptive(per_algo, data, out)
     (out / "rnnpb-adaptive.json").write_text(json.dumps(report, indent=2))
     return report
 
 
-def _plot_adaptive(per_algo, data, history_every: int, out: Path) -> None:
+def _plot_adaptive(per_algo, data, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -183,7 +185,7 @@ def _plot_adaptive(per_algo, data, history_every: int, out: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
     for ax, name in zip(axes, ("classical", "adaptive")):
         history = per_algo[name]["ens"].mse_history  # (runs, K, 2), NaN once converged
-        steps = np.arange(history.shape[1]) * history_every
+        steps = np.arange(history.shape[1]) * per_algo[name]["history_every"]
         with np.errstate(all="ignore"):
             import warnings
 

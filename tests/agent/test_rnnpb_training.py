@@ -133,3 +133,15 @@ def test_bad_training_data_raises_value_error(bad, match):
 def test_bad_config_raises_value_error(kwargs):
     with pytest.raises(ValueError):
         RNNPBConfig(**kwargs)
+
+
+def test_history_is_thinned_and_limited():
+    config = RNNPBConfig(n_input=1, n_hidden=6, n_pb=1, convergence_mse=1e-12)
+    layout = ParamLayout(1, 6, 1)
+    params = init_params(layout, 2, 1.0, np.random.default_rng(0))
+    full = train_ensemble(config, params, np.zeros((2, 2, 1)), sin_sinc(), max_steps=20)
+    thin = train_ensemble(config, params, np.zeros((2, 2, 1)), sin_sinc(), max_steps=20, history_every=5,
+                          history_limit=3)
+    assert full.mse_history.shape == (2, 21, 2) and thin.mse_history.shape == (2, 3, 2)
+    np.testing.assert_allclose(thin.mse_history, full.mse_history[:, [0, 5, 10]])
+    np.testing.assert_allclose(thin.params, full.params)
