@@ -24,7 +24,7 @@ from .training import OptimizerState, check_sequences, train_ensemble
 class TrainResult:
     steps: int  # weight updates made (see training.py for the definition of a step)
     converged: bool  # training MSE fell below config.convergence_mse
-    mse_history: np.ndarray  # (steps + 1, S) open-loop MSE of each sequence before each update
+    mse_history: np.ndarray  # (steps // history_every + 1, S) training MSE of each sequence before the updates
     pb: np.ndarray  # (S, B) the PB vector learned for each sequence
     final_mse: np.ndarray  # (S,) open-loop MSE at the end
 
@@ -63,8 +63,8 @@ class RNNPB:
               history_every: int = 1) -> TrainResult:
         """Store `sequences` (S, T, I), each getting its own PB (starting at 0 unless `resume`).
 
-        Stops when the open-loop training MSE (over all sequences) < config.convergence_mse or
-        after max_epochs steps. `resume` continues from the stored PBs and adaptive rates (same S).
+        Stops when the training MSE (over all sequences; open loop, or closed loop with
+        config.closed_loop_training) < config.convergence_mse or after max_epochs steps. `resume` continues from the stored PBs and adaptive rates (same S).
         """
         data = check_sequences(sequences, self.config.n_input)
         if resume:
@@ -94,7 +94,9 @@ class RNNPB:
         re-initialisation between sequences); the first call starts at PB = 0.
         """
         data = check_sequences(np.asarray(sequence)[None], self.config.n_input)
-        start = self.recognition_rho if pb_init is None else self._rho_of(pb_init).reshape(-1)
+        if pb_init is not None and np.shape(pb_init) != (self.config.n_pb,):
+            raise ValueError(f"pb_init must have shape ({self.config.n_pb},), got {np.shape(pb_init)}")
+        start = self.recognition_rho if pb_init is None else self._rho_of(pb_init)
         out = recognize_batch(self.config, self.params, data, start[None])
         self.recognition_rho = out.rho[0].copy()
         steps = int(out.steps[0])
@@ -108,6 +110,8 @@ class RNNPB:
         if pb_init is None:
             start = np.zeros((data.shape[0], self.config.n_pb))
         else:
+            if np.shape(pb_init) not in ((self.config.n_pb,), (data.shape[0], self.config.n_pb)):
+                raise ValueError(f"pb_init must have shape ({self.config.n_pb},) or {(data.shape[0], self.config.n_pb)}")
             start = np.broadcast_to(self._rho_of(pb_init), (data.shape[0], self.config.n_pb))
         return recognize_batch(self.config, self.params, data, start)
 

@@ -125,3 +125,12 @@ def test_generate_rejects_a_first_input_of_the_wrong_shape(trained):
         trained.generate(np.array([0.1]), 5, np.array([np.nan]))
     shared = trained.generate(np.array([[0.1], [0.2]]), 5, np.array([0.3]))  # one start for all PBs
     assert shared.shape == (2, 5, 1) and np.all(shared[:, 0, 0] == 0.3)
+
+
+def test_pb_init_of_the_wrong_shape_is_refused(trained):
+    with pytest.raises(ValueError, match="pb_init"):
+        trained.recognize(sin_sinc()[0], pb_init=np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="pb_init"):
+        trained.recognize_many(sin_sinc(), pb_init=np.zeros((3, 1)))
+    per_sequence = trained.recognize_many(sin_sinc(), pb_init=np.array([[0.2], [-0.2]]))
+    np.testing.assert_allclose(per_sequence.history[0, :, 0], [0.2, -0.2])
