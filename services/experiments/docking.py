@@ -108,15 +108,22 @@ def run_episode(env, agent, timer: _Timer, *, seed=None, difficulty=None) -> dic
     return {"success": success, "reward": total_reward, "steps": len(poses) - 1, "poses": poses}
 
 
-def evaluate(env, agent, timer: _Timer, n: int, seed_base: int, difficulty) -> list[dict[str, Any]]:
-    """n frozen-network trials (learning off: beta_a_test, no weight change), seeded seed_base+k."""
+def evaluate(
+    env, agent, timer: _Timer, n: int, seed_base: int, difficulty, stop_at_failure: bool = False
+) -> list[dict[str, Any]]:
+    """Up to n frozen-network trials (learning off: beta_a_test, no weight change), seeded
+    seed_base + k. With stop_at_failure the run ends at the first failed trial (a probe only
+    needs to know whether all n succeed, and failures cost the full 25 steps)."""
     agent.learning = False
+    episodes: list[dict[str, Any]] = []
     try:
-        return [
-            run_episode(env, agent, timer, seed=seed_base + k, difficulty=difficulty) for k in range(n)
-        ]
+        for k in range(n):
+            episodes.append(run_episode(env, agent, timer, seed=seed_base + k, difficulty=difficulty))
+            if stop_at_failure and not episodes[-1]["success"]:
+                break
     finally:
         agent.learning = True
+    return episodes
 
 
 def run_docking(run: DockingRun) -> dict[str, Any]:
@@ -157,10 +164,10 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
             {"success": episode["success"], "steps": episode["steps"], "difficulty": difficulty}
         )
         if run.scenario == "simple" and episode["reward"] > 0 and rewards_until_perfect is None:
-            probe = evaluate(eval_env, agent, timer, run.probe_trials, PROBE_SEED_BASE, None)
-            rate = float(np.mean([e["success"] for e in probe]))
-            probes.append({"trial": trial + 1, "rewards": rewards, "success_rate": rate})
-            if rate == 1.0:
+            probe = evaluate(eval_env, agent, timer, run.probe_trials, PROBE_SEED_BASE, None, True)
+            passed = sum(e["success"] for e in probe)
+            probes.append({"trial": trial + 1, "rewards": rewards, "passed_before_failure": passed})
+            if passed == run.probe_trials:
                 rewards_until_perfect = rewards
                 if run.stop_when_perfect:
                     break
@@ -204,7 +211,7 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     plot_receptive_fields(agent, figures["receptive_fields"], run.tag)
     geometry = eval_env.geometry(test_difficulty) if curriculum else eval_env.geometry()
     plot_trajectories(test[: run.n_trajectories], geometry, figures["trajectories"], run.tag)
-    plot_learning(train_log, probes, figures["learning"], run.tag)
+    plot_learning(train_log, probes, run.probe_trials, figures["learning"], run.tag)
     (run.out / f"{run.tag}.json").write_text(json.dumps(result, indent=2))
     train_env.close()
     eval_env.close()
@@ -292,7 +299,9 @@ def plot_trajectories(episodes: list[dict[str, Any]], geometry: dict, path: str,
     plt.close(fig)
 
 
-def plot_learning(train_log: list[dict[str, Any]], probes: list[dict[str, Any]], path: str, title: str):
+def plot_learning(
+    train_log: list[dict[str, Any]], probes: list[dict[str, Any]], probe_trials: int, path: str, title: str
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -309,8 +318,8 @@ def plot_learning(train_log: list[dict[str, Any]], probes: list[dict[str, Any]],
     if any(d is not None for d in difficulty):
         ax.plot(np.arange(1, len(difficulty) + 1), difficulty, "--", color="gray", label="curriculum difficulty")
     if probes:
-        ax.plot([p["trial"] for p in probes], [p["success_rate"] for p in probes], "o-", ms=3,
-                label="frozen-network probe success")
+        ax.plot([p["trial"] for p in probes], [p["passed_before_failure"] / probe_trials for p in probes],
+                "o-", ms=3, label="probe: share passed before the first failure")
     ax.set_xlabel("training trial")
     ax.set_ylim(-0.02, 1.02)
     ax.set_title(title, fontsize=9)
