@@ -362,4 +362,7 @@ def register(groups) -> None:
         """Categorize bricks with the RNNPB (thesis Sec. 5.4.2-5.4.4)."""
         result = run(exp, dataset, seed, max_epochs, out, typer.echo, noise_repeats)
         keys = ("error_rate", "mlp_error_rate", "svc_error_rate", "leave_one_out_error_rate")
-        typer.echo(json.dumps({k: result[k] for k in keys if k in result}))
+        summary = {k: result[k] for k in keys if k in result}
+        for condition, levels in result.get("conditions", {}).items():
+            summary[f"{condition}_linear_separability"] = [lv["linear_separability"] for lv in levels]
+        typer.echo(json.dumps(summary))
