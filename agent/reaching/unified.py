@@ -32,9 +32,10 @@ from agent.reaching.common import (
 class UnifiedConfig:
     """Hyper-parameters; the betas and the adaptive-rate constants are the thesis's.
 
-    The thesis gives no base learning rates. `w_rate` = 1.0 on the Sigma-Pi layer: Eq. 4.10 as
-    written drops the factor beta_s = 10 of the true gradient, so 1.0 is a step of 0.1 along the
-    gradient, the largest we found that still lets the units split into distinct invariances.
+    The thesis gives no base learning rates. `w_rate` = 0.3 on the Sigma-Pi layer (Eq. 4.10 as
+    written drops the factor beta_s = 10 of the true gradient: 0.3 is a step of 0.03 along it).
+    On 3x3, 0.3 converged 10 of 10 runs (276k +- 57k iterations); 1.0 left 4 of 20 runs short
+    of 0 % after 1M iterations, 5.0 left 6 of 10 with merged invariances.
     `q_rate` = 0.1 is the initial (adaptive) or fixed (`adaptive=False`) rate on Q: with Eq. 4.11
     it then rises towards 1 while a neuron's error keeps its sign. Weights start U(0, 0.01).
     """
@@ -43,7 +44,7 @@ class UnifiedConfig:
     beta_state_test: float = 100.0
     beta_action_train: float = 2.0  # Eq. 4.5, "beta_a = 2 to make the agent explore"
     beta_action_test: float = 100.0
-    w_rate: float = 1.0
+    w_rate: float = 0.3
     q_rate: float = 0.1
     adaptive: bool = True  # Eq. 4.11 on Q
     rates: AdaptiveRateConfig = field(default_factory=AdaptiveRateConfig)
