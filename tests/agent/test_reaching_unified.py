@@ -53,7 +53,8 @@ def test_local_rule_drops_the_bracket():
     learner.act(hand, obj)
     s = torch.softmax(10 * W0[torch.arange(3), hand, obj], dim=-1)
     delta = learner.learn(torch.ones(3))
-    assert torch.allclose((learner.W - W0)[torch.arange(3), hand, obj], delta[:, None] * s, atol=1e-6)
+    expected = learner.config.w_rate * delta[:, None] * s
+    assert torch.allclose((learner.W - W0)[torch.arange(3), hand, obj], expected, atol=1e-6)
 
 
 def test_adaptive_rate_eq_4_11():
