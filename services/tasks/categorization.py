@@ -13,11 +13,12 @@ carries nothing the world needs (action 0: the sequence is fixed).
 Where the classifier comes from (`make_learner`):
 * `params["model"]`: a classifier file written by `enact experiment categorize --exp 1`
   (`results/categorize-classifier.safetensors`: RNNPB trained on the prototypes of 80 trials);
-* otherwise it is built at creation, in about 10-20 s on the 2-core dev VM: five noise-free
-  trials (the four light bricks and the heavy circle; noise-free, a shape's view does not depend
-  on the weight and the shoulder load not on the shape) give the eight prototypes, and the RNNPB
-  stores them for `prototype_epochs` epochs (default 2000; it does not reach the thesis's 1e-6 in
-  that time, which only costs accuracy). The seed seeds the network.
+* otherwise it is built at creation, in about 2-4 s on the 2-core dev VM (the control plane
+  waits 5 s for an agent): the RNNPB stores the eight noise-free prototypes shipped in this module
+  (`NOISE_FREE_VISION` per shape, `NOISE_FREE_PROPRIO` per weight: without noise a shape's view
+  does not depend on the weight, nor the shoulder load on the shape) for `prototype_epochs`
+  epochs (default 1500; it does not reach the thesis's 1e-6 in that time, which costs accuracy:
+  23.75 % error on the 80 recorded trials, against 17.5 % for the Exp. 1 classifier). The seed seeds the network.
 
 POST /classify (`classify`): `{"series": [[14 vision], [14 proprio]]}` is recognised independently
 (from PB = 0); `{"robot_id": ...}` answers the latest online recognition of that robot's trial.
@@ -34,7 +35,7 @@ import numpy as np
 from services.tasks.base import StreamSpec, TaskKind
 
 _ALLOWED = ("brick", "model", "online", "prototype_epochs")
-DEFAULT_PROTOTYPE_EPOCHS = 2000
+DEFAULT_PROTOTYPE_EPOCHS = 1500
 CLASSIFIER_FORMAT = "enact-brick-classifier-v1"
 
 
@@ -110,25 +111,51 @@ def load_classifier(path, online: bool = True):
     return classifier
 
 
-def quick_classifier(seed: int, epochs: int = DEFAULT_PROTOTYPE_EPOCHS, online: bool = True):
-    """Build a classifier in seconds from five noise-free trials (see the module docstring)."""
-    from agent.categorize import BrickClassifier, ClassifierConfig, make_prototypes
-    from agent.rnnpb import RNNPB, RNNPBConfig
-    from sim.bricks import BrickEnv, TrialConfig, record_trial
+# The noise-free prototypes of the simulator (TrialConfig().without_noise(), trials seeded 0): the
+# visual series of each shape (light bricks) and the proprioceptive series of each weight (mean of
+# the four light bricks; the heavy circle). Shipped so that a task starts in seconds; regenerate
+# with `noise_free_prototypes(record=True)`. tests/services/test_experiment_categorize.py checks
+# that the simulator still produces them.
+NOISE_FREE_VISION = {
+    "circle": [0.0434, -0.4797, 0.0434, -0.4797, -0.4789, -0.4797, -0.4789, -0.4797, -0.4789, -0.4797, 0.0434, -0.4797, 0.0434, -0.4797],
+    "star": [-0.1622, -0.4441, -0.1622, -0.4441, -0.4481, -0.4441, -0.4481, -0.4441, -0.4481, -0.4441, -0.1622, -0.4441, -0.1622, -0.4441],
+    "rectangle": [0.3785, -0.151, 0.3785, -0.151, -0.1499, -0.151, -0.1499, -0.151, -0.1499, -0.151, 0.3785, -0.151, 0.3785, -0.151],
+    "triangle": [-0.1413, -0.1858, -0.1413, -0.1858, -0.2187, -0.1858, -0.2187, -0.1858, -0.2187, -0.1858, -0.1413, -0.1858, -0.1413, -0.1858],
+}
+NOISE_FREE_PROPRIO = {
+    "light": [0.3242, 0.34, 0.3242, 0.34, 0.0678, 0.3371, 0.0678, 0.3371, 0.0678, 0.3371, 0.3242, 0.34, 0.3242, 0.34],
+    "heavy": [-0.0823, -0.0759, -0.0823, -0.0759, -0.3716, -0.0791, -0.3716, -0.0791, -0.3716, -0.0791, -0.0823, -0.0759, -0.0823, -0.0759],
+}
 
-    env = BrickEnv(config=TrialConfig().without_noise())
-    try:
-        trials = [record_trial(env, label, seed=0) for label in
-                  ("light-circle", "light-star", "light-rectangle", "light-triangle", "heavy-circle")]
-    finally:
-        env.close()
-    series = np.stack([t["series"] for t in trials])
-    shapes = ["circle", "star", "rectangle", "triangle", "circle"]
-    weights = ["light"] * 4 + ["heavy"]
-    prototypes = make_prototypes(series, shapes, weights)
-    labels = [k for k in _labels() if k in prototypes]
+
+def noise_free_prototypes(record: bool = False) -> dict[str, np.ndarray]:
+    """label -> (14, 2) prototype from the noise-free series: the shipped tables, or (record=True)
+    five fresh noise-free trials (the four light bricks and the heavy circle, about 8 s)."""
+    if record:
+        from sim.bricks import BrickEnv, TrialConfig, record_trial
+
+        env = BrickEnv(config=TrialConfig().without_noise())
+        try:
+            light = {s: record_trial(env, f"light-{s}", seed=0)["series"] for s in NOISE_FREE_VISION}
+            heavy = record_trial(env, "heavy-circle", seed=0)["series"]
+        finally:
+            env.close()
+        vision = {s: series[:, 0] for s, series in light.items()}
+        proprio = {"light": np.mean([series[:, 1] for series in light.values()], axis=0), "heavy": heavy[:, 1]}
+    else:
+        vision = {s: np.asarray(v) for s, v in NOISE_FREE_VISION.items()}
+        proprio = {w: np.asarray(v) for w, v in NOISE_FREE_PROPRIO.items()}
+    return {k: np.stack([vision[k.split("-")[1]], proprio[k.split("-")[0]]], axis=-1) for k in _labels()}
+
+
+def quick_classifier(seed: int, epochs: int = DEFAULT_PROTOTYPE_EPOCHS, online: bool = True):
+    """A classifier built in a few seconds: the RNNPB stores the shipped noise-free prototypes."""
+    from agent.categorize import BrickClassifier, ClassifierConfig
+    from agent.rnnpb import RNNPB, RNNPBConfig
     from services.experiments.categorize import RNNPB_SETTINGS
 
+    prototypes = noise_free_prototypes()
+    labels = list(prototypes)
     network = RNNPB(RNNPBConfig(**RNNPB_SETTINGS), seed=seed)
     result = network.train(np.stack([prototypes[k] for k in labels]), max_epochs=epochs)
     return BrickClassifier(network, dict(zip(labels, result.pb)), ClassifierConfig(online=online))

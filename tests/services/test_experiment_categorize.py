@@ -93,6 +93,20 @@ def test_saved_classifier_loads_and_refuses_bad_series(recorded):
     assert KIND.check_params({})["brick"] is None
 
 
+def test_default_learner_uses_the_shipped_noise_free_prototypes():
+    from services.tasks.categorization import KIND, noise_free_prototypes
+
+    shipped, recorded = noise_free_prototypes(), noise_free_prototypes(record=True)
+    for label in shipped:
+        np.testing.assert_allclose(shipped[label], recorded[label], atol=2e-3, err_msg=label)
+    learner = KIND.make_learner(KIND.check_params({"prototype_epochs": 200}), 0)
+    assert len(learner.labels) == 8
+    learner.begin_episode(np.zeros(2))
+    for sample in shipped["heavy-rectangle"][:3]:
+        assert learner.step(0.0, sample, False, False) == 0
+    assert learner.latest["samples"] == 3 and not learner.latest["complete"]
+
+
 def test_classify_through_http(recorded, client, stack):
     dataset, out, _ = recorded
     from services.experiments.categorize import load_dataset
