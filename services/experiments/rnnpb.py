@@ -65,7 +65,8 @@ def _recognition_steps(config, params, data):
 
 
 def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: int, classical_timing_runs: int,
-                            base_rate: float | None, pb_rate_scale: float | None, out: Path) -> dict[str, Any]:
+                            base_rate: float | None, pb_rate_scale: float | None, out: Path,
+                            classical_rate: float | None = None) -> dict[str, Any]:
     import numpy as np
 
     from agent.rnnpb import RNNPB, RNNPBConfig, train_ensemble
@@ -81,6 +82,8 @@ def run_adaptive_comparison(runs: int, seed: int, max_steps: int, timing_runs: i
     if pb_rate_scale is not None:
         adaptive = replace(adaptive, pb_rate_scale=pb_rate_scale)
     classical = replace(adaptive, adaptive=False)
+    if classical_rate is not None:  # tune the classical learner on its own
+        classical = replace(classical, classical_learning_rate=classical_rate, classical_pb_rate=classical_rate)
     data = sin_sinc()
     layout = ParamLayout(1, adaptive.n_hidden, 1)
     seeds = [seed + r for r in range(runs)]
@@ -362,12 +365,13 @@ def register(groups) -> None:
         classical_timing_runs: int = typer.Option(5, help="classical runs trained one by one to time them"),
         base_rate: float = typer.Option(None, help="adaptive start rate = classical constant rates (default: RNNPBConfig's)"),
         pb_rate_scale: float = typer.Option(5.0, help="Eq. 5.3 constant (5 gives Table 5.2's |PB| ~ 0.6)"),
+        classical_rate: float = typer.Option(None, help="classical constant rates only (default: the base rate)"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Table 5.2: adaptive vs classical RNNPB on sin and sinc (Eq. 5.9-5.10)."""
         try:
             report = run_adaptive_comparison(runs, seed, max_steps, timing_runs, classical_timing_runs,
-                                             base_rate, pb_rate_scale, Path(out))
+                                             base_rate, pb_rate_scale, Path(out), classical_rate)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         wall = report["adaptive_wall_seconds_mean"]
