@@ -135,3 +135,9 @@ def test_env_rejects_bad_use(quiet_env):
         assert terminated == (k == 13) and not truncated and info["movement"] == k
     with pytest.raises(RuntimeError):
         quiet_env.step(0)
+
+
+def test_env_passes_gymnasium_check_env(quiet_env):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(quiet_env, skip_render_check=True)
