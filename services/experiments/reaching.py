@@ -282,18 +282,20 @@ def register(groups) -> None:
         runs: int = typer.Option(5, help="independent learned policies, each executed on the arm"),
         seed: int = typer.Option(0),
         settle_steps: int = typer.Option(0, help="0: kinematic execution; else physics steps per move"),
+        max_iterations: int = typer.Option(None, help="training cap (default: about 10x the thesis's)"),
         out: Path = typer.Option(Path("results")),
     ) -> None:
         """Learn the grid (batched, abstract world), then run every policy on the simulated arm."""
         try:
-            record = run_on_nao(size, arch, runs, seed=seed, settle_steps=settle_steps, out=out)
+            record = run_on_nao(size, arch, runs, seed=seed, settle_steps=settle_steps,
+                                max_iterations=max_iterations, out=out)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         typer.echo(json.dumps({k: v for k, v in record.items() if not isinstance(v, list)}))
 
 
 def run_on_nao(size: int, arch: str, runs: int, *, seed: int = 0, settle_steps: int = 0,
-               out: Path = Path("results")) -> dict[str, Any]:
+               max_iterations: int | None = None, out: Path = Path("results")) -> dict[str, Any]:
     """Reach success on the PyBullet Nao of `runs` policies learned on the abstract grid."""
     import torch
 
@@ -307,6 +309,8 @@ def run_on_nao(size: int, arch: str, runs: int, *, seed: int = 0, settle_steps: 
             learner.som_step()
         learner.finish_som()
     cap, check_every = _budget(arch, size)
+    cap = max_iterations or cap
+    check_every = min(check_every, max(1, cap // 10))
     train_until_converged(learner, world, max_iterations=cap, check_every=check_every,
                           patience=20 * check_every if arch == "unsupervised" else None)
     policies = learner.greedy().cpu().numpy()
@@ -315,6 +319,7 @@ def run_on_nao(size: int, arch: str, runs: int, *, seed: int = 0, settle_steps: 
     successes = sum(t["successes"] for t in trials)
     pairs = sum(t["pairs"] for t in trials)
     record = {"arch": arch, "size": size, "runs": runs, "seed": seed, "settle_steps": settle_steps,
+              "max_iterations": cap,
               "reachable_cells": trials[0]["reachable_cells"], "cells": trials[0]["cells"],
               "pairs_per_run": trials[0]["pairs"], "success_rate": successes / pairs,
               "success_rates": [t["success_rate"] for t in trials], "grid_error_rates": grid_errors,
