@@ -372,9 +372,11 @@ def _quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
 def record_trial(env: BrickEnv, brick: str, seed: int | None = None) -> dict[str, Any]:
     """Run one full trial with `brick`; returns its (14, 2) series and the raw Hu moments and torques."""
     env.reset(seed=seed, options={"brick": brick})
+    terminated = False
     for _ in range(SERIES_LENGTH):
         _, _, terminated, _, _ = env.step(0)
-    assert terminated
+    if not terminated:
+        raise RuntimeError("the trial did not end after 14 movements")
     raw = env.raw_series
     return {
         "label": brick,
