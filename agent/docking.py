@@ -28,16 +28,16 @@ class DockingConfig:
 
     The thesis gives no learning rates (Eq. 3.7 and 3.8 are stated as proportionalities), so:
 
-    * `lr_q = 0.5`: the action weights carry the value estimate; with a near-one-hot state s the
-      Q update is a tabular SARSA update, and 0.5 lets a single reward raise the winning state's
-      value half-way to 1 so that the value spreads backwards within a few trials (the simple
-      scenario is learned from about 25 rewards in the thesis). Chosen by the sweep reported in
-      docs/results.md.
-    * `lr_w = 0.5`: the feature update is applied *without* the beta_s factor that the exact
+    * `lr_q = 0.1`: the action weights carry the value estimate; with a near-one-hot state s the
+      Q update is a tabular SARSA update. The training policy (beta_a = 2 on values <= 1) is close
+      to random, so single returns are noisy: in the sweep on the simple scenario (docs/results.md)
+      lr_q = 0.3 and 1.0 made Q, and the greedy test policy, swing from trial to trial, 0.01-0.03
+      learned no better within 300 trials, and 0.1 was best.
+    * `lr_w = 1.0`: the feature update is applied *without* the beta_s factor that the exact
       gradient carries (Eq. 3.16 drops it into the proportionality; dv/dW = beta_s * Eq. 3.16),
-      so 0.5 here is an effective gradient step of 0.5 / beta_s = 0.005 on v. Rows of W have
-      length 1 and are re-normalised after each step; 0.5 moves a winner's receptive field by a
-      visible fraction towards its input per rewarded step without erasing it. Also from the sweep.
+      so 1.0 here is a gradient step of 0.01 on v. With beta_s = 100 the bracket of Eq. 3.16 is
+      small except for inputs near a feature boundary, so the non-local rule needs a larger rate
+      than the local one; 1.0 was best for it in the same sweep (0.1 and 5.0 were worse).
     * `w_init_scale`, `q_init_scale`: W starts uniform in [0, w_init_scale) (then normalised, so
       the scale only matters relative to 0); Q starts uniform in [0, q_init_scale). A small
       positive Q start is needed for the non-local rule: with Q = 0 its bracket (Q_ij - sum_k
@@ -51,8 +51,8 @@ class DockingConfig:
     beta_a_train: float = 2.0  # action softmax while learning: explore (Eq. 3.4)
     beta_a_test: float = 100.0  # action softmax with learning off: exploit
     gamma: float = 0.9  # discount (Eq. 3.6)
-    lr_q: float = 0.5
-    lr_w: float = 0.5
+    lr_q: float = 0.1
+    lr_w: float = 1.0
     rule: Literal["nonlocal", "local"] = "nonlocal"  # Eq. 3.16 or Eq. 3.8 without the bracket
     w_init_scale: float = 1.0
     q_init_scale: float = 0.01
