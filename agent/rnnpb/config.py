@@ -29,6 +29,13 @@ class RNNPBConfig:
       of the classical RNNPB, equal to the adaptive starting rate (so the comparison isolates the
       adaptation); 0.05 diverged in 5% of runs. Table 5.2's comparison is run at several rates.
     * init_scale = 1: weights uniform in +-1/sqrt(fan_in) (LeCun et al. 1998).
+    * undo_error_ratio = None (off): beyond the thesis, a guard for the modified Rprop. When a
+      pass's training error exceeds undo_error_ratio times the error before the last update, that
+      update (weights and PBs) is undone and every per-weight rate is multiplied by undo_rate_factor.
+      With eta_max = 50, the per-weight rates can grow until one step throws a network that had
+      reached MSE 3e-4 back to MSE ~1 (seen on the brick prototypes); the categorization
+      experiments switch the guard on (ratio 1.5, factor 0.5). Off by default so that the
+      Table 5.2 runs stay the thesis's algorithm.
     The loss is E = 1/2 * sum of squared errors (sum, not mean, over sequences and time).
     """
 
@@ -54,6 +61,8 @@ class RNNPBConfig:
     recognition_patience: int = 20  # consecutive iterations below tolerance
     recognition_max_steps: int = 20_000
     init_scale: float = 1.0
+    undo_error_ratio: float | None = None  # step-undo guard (beyond the thesis), see above
+    undo_rate_factor: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("n_input", "n_hidden", "n_pb", "recognition_patience", "recognition_max_steps"):
@@ -66,6 +75,10 @@ class RNNPBConfig:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.undo_error_ratio is not None and not float(self.undo_error_ratio) > 1:
+            raise ValueError(f"undo_error_ratio must be > 1 (or None), got {self.undo_error_ratio}")
+        if not 0 < float(self.undo_rate_factor) < 1:
+            raise ValueError(f"undo_rate_factor must be in (0, 1), got {self.undo_rate_factor}")
         if not self.eta_min <= self.eta_initial <= self.eta_max:
             raise ValueError("need eta_min <= eta_initial <= eta_max")
         if not (0 < self.xi_minus < 1 < self.xi_plus):

@@ -9,6 +9,12 @@ One *step* is one full-batch forward-backward pass over all training sequences, 
 update of the weights and of every sequence's PB (the thesis's "epoch" of Eq. 5.1). A network
 stops at the first step whose training MSE (before its update) is below the convergence threshold;
 that step is not counted, so `steps` = number of weight updates made.
+
+Step-undo guard (config.undo_error_ratio, beyond the thesis, adaptive rule only): when a pass's
+training error exceeds undo_error_ratio x the error of the pass before the last update, that update
+is taken back (weights, PBs), every per-weight rate of the network is multiplied by
+config.undo_rate_factor and the Rprop memory is cleared; the next update starts from there. An
+undone update still counts in `steps`; `undone` counts them.
 """
 
 from __future__ import annotations
@@ -78,6 +84,7 @@ class EnsembleResult:
     final_mse: np.ndarray  # (N, S) training (open-loop) MSE at the last pass
     mse_history: np.ndarray  # (N, K, S) training MSE every `history_every` steps (NaN once stopped;
     #                          K = max_steps // history_every + 1, at most history_limit)
+    undone: np.ndarray | None = None  # (N,) updates taken back by the step-undo guard
 
     @property
     def pb(self) -> np.ndarray:
@@ -138,6 +145,15 @@ def train_ensemble(
     active = np.arange(n)
     w, r = params.copy(), rho.copy()
     opt = OptimizerState(optimizer.eta.copy(), optimizer.previous_grad.copy(), optimizer.previous_step.copy())
+    guard = config.adaptive and config.undo_error_ratio is not None
+    undone = np.zeros(n, dtype=np.int64)
+    last_w, last_r, last_error = w.copy(), r.copy(), np.full(len(active), np.inf)
+
+    def run_forward(w: np.ndarray, r: np.ndarray) -> ForwardPass:
+        pb = activation(r)  # Eq. 5.2
+        if config.closed_loop_training:
+            return forward_closed_loop(layout, w, data[:, 0], pb, n_steps)
+        return forward(layout, w, inputs, pb)
 
     def retire(mask: np.ndarray) -> None:
         idx = active[mask]
@@ -146,12 +162,18 @@ def train_ensemble(
         optimizer.previous_step[idx] = opt.previous_step[mask]
 
     for step in range(max_steps + 1):
-        pb = activation(r)  # Eq. 5.2
-        if config.closed_loop_training:
-            fp = forward_closed_loop(layout, w, data[:, 0], pb, n_steps)
-        else:
-            fp = forward(layout, w, inputs, pb)
+        fp = run_forward(w, r)
         mse = sequence_mse(fp, targets)
+        if guard:
+            jumped = mse.mean(axis=1) > config.undo_error_ratio * last_error
+            if jumped.any():  # take the update back, slow this network's rates down
+                w[jumped], r[jumped] = last_w[jumped], last_r[jumped]
+                opt.eta[jumped] = np.maximum(opt.eta[jumped] * config.undo_rate_factor, config.eta_min)
+                opt.previous_grad[jumped], opt.previous_step[jumped] = 0.0, 0.0
+                undone[active[jumped]] += 1
+                fp = run_forward(w, r)
+                mse = sequence_mse(fp, targets)
+        pb = fp.pb
         final_mse[active] = mse
         if step % history_every == 0 and step // history_every < history.shape[1]:
             history[active, step // history_every] = mse
@@ -164,14 +186,17 @@ def train_ensemble(
             retire(done)
             keep = ~done
             active, w, r, pb = active[keep], w[keep], r[keep], pb[keep]
+            last_w, last_r, mse = last_w[keep], last_r[keep], mse[keep]
             opt = OptimizerState(opt.eta[keep], opt.previous_grad[keep], opt.previous_step[keep])
             fp = ForwardPass(fp.inputs[keep] if fp.closed_loop else fp.inputs, pb, fp.hidden[keep],
                              fp.outputs[keep], fp.closed_loop)
         grad, grad_pb = backward(layout, w, fp, targets)
+        if guard:
+            last_w, last_r, last_error = w.copy(), r.copy(), mse.mean(axis=1)
         if config.adaptive:
             w += modified_rprop_step(config, grad, opt)
         else:
             w -= config.classical_learning_rate * grad
         r += pb_rho_step(config, pb_delta(grad_pb, pb), n_steps)
         steps[active] += 1
-    return EnsembleResult(params, rho, optimizer, steps, converged, final_mse, history)
+    return EnsembleResult(params, rho, optimizer, steps, converged, final_mse, history, undone)

@@ -145,3 +145,24 @@ def test_history_is_thinned_and_limited():
     assert full.mse_history.shape == (2, 21, 2) and thin.mse_history.shape == (2, 3, 2)
     np.testing.assert_allclose(thin.mse_history, full.mse_history[:, [0, 5, 10]])
     np.testing.assert_allclose(thin.params, full.params)
+
+
+def test_step_undo_guard_takes_back_updates_that_raise_the_error():
+    # A huge starting rate makes plain modified Rprop overshoot: the error jumps between passes.
+    config = RNNPBConfig(n_input=1, eta_initial=5.0, pb_rate_scale=1.0, convergence_mse=1e-12)
+    guarded = RNNPBConfig(n_input=1, eta_initial=5.0, pb_rate_scale=1.0, convergence_mse=1e-12, undo_error_ratio=1.5)
+    layout = ParamLayout(1, 24, 2)
+    params = init_params(layout, 3, 1.0, np.random.default_rng(0))
+    rho = np.zeros((3, 2, 2))
+    plain = train_ensemble(config, params, rho, sin_sinc(), max_steps=60)
+    safe = train_ensemble(guarded, params, rho, sin_sinc(), max_steps=60)
+    plain_error, safe_error = plain.mse_history.mean(axis=2), safe.mse_history.mean(axis=2)
+    assert np.any(plain_error[:, 1:] > 1.5 * plain_error[:, :-1])  # the unguarded rule does jump
+    assert np.all(safe.undone > 0) and plain.undone.sum() == 0
+    # every pass the guard lets through is at most 1.5 x the one before
+    assert np.all(safe_error[:, 1:] <= 1.5 * safe_error[:, :-1] + 1e-15)
+    assert np.all(safe_error[:, -1] < safe_error[:, 0])
+    with pytest.raises(ValueError, match="undo_error_ratio"):
+        RNNPBConfig(undo_error_ratio=1.0)
+    with pytest.raises(ValueError, match="undo_rate_factor"):
+        RNNPBConfig(undo_rate_factor=1.0)
