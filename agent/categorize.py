@@ -9,6 +9,12 @@ A trial is a bi-modal series of T = 14 samples, one per movement of the motor se
 * Classification (Sec. 5.4.2): a trial's PB, found by recognition, goes to the category whose
   reference PB is nearest in Euclidean distance. References are the PBs learned for the
   prototypes (Exp. 1), or the centroids (mean PB) of the recognised trials of each category (Exp. 2).
+* Beyond the thesis, the imagery distance (`imagery_distances`): instead of the Euclidean distance
+  between two PB vectors, the distance between the sensations the network imagines for them
+  (Ch. 6 imagery: closed-loop generation with the PB clamped). The learned PB map is very uneven:
+  the circle and star prototypes are stored ~0.02 apart while a single trial's PB scatters by
+  0.05-0.1, so a step in PB space means very different things in different places; the imagined
+  series measure it in sensor units.
 * Baselines (Sec. 5.4.2): an MLP 28-14-1 and scikit-learn's SVC with default parameters, both
   trained on the prototypes, as in the thesis. A trial's feature vector is its 14 visual values
   followed by its 14 proprioceptive values (28). The single output of the thesis's 28-14-1 MLP
@@ -104,6 +110,43 @@ def classify_nearest(pbs: np.ndarray, references: Mapping[str, np.ndarray]) -> l
     refs = np.stack([np.asarray(references[k], dtype=np.float64) for k in labels])  # (K, B)
     pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
     d = np.linalg.norm(pbs[:, None, :] - refs[None, :, :], axis=-1)  # (N, K)
+    return [labels[k] for k in np.argmin(d, axis=1)]
+
+
+def imagery_distances(
+    network, pbs: np.ndarray, first_inputs: np.ndarray, reference_pbs: np.ndarray,
+    reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH,
+) -> np.ndarray:
+    """(N, K) distances between what `network` (an agent.rnnpb.RNNPB) imagines for each PB and for
+    each reference PB: the root of the summed squared difference of the closed-loop series
+    generated from them, over the generated samples 1 .. length - 1 (sample 0 is the given start).
+
+    pbs (N, B) with first_inputs (N, I): each trial's recognised PB and its own first sample;
+    reference_pbs (K, B) with reference_first_inputs (K, I): a category's PB (stored prototype PB or
+    centroid) and the first sample of that category's series.
+    """
+    pbs, refs = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.atleast_2d(np.asarray(reference_pbs, dtype=np.float64))
+    firsts = np.atleast_2d(np.asarray(first_inputs, dtype=np.float64))
+    ref_firsts = np.atleast_2d(np.asarray(reference_first_inputs, dtype=np.float64))
+    if len(pbs) != len(firsts) or len(refs) != len(ref_firsts):
+        raise ValueError("need one first input per PB and per reference PB")
+    if length < 2:
+        raise ValueError("length must be >= 2 (a first sample and one imagined sample)")
+    imagined = network.generate(pbs, length, firsts)[:, 1:]  # (N, length - 1, I)
+    expected = network.generate(refs, length, ref_firsts)[:, 1:]  # (K, length - 1, I)
+    return np.sqrt(((imagined[:, None] - expected[None]) ** 2).sum(axis=(2, 3)))
+
+
+def classify_by_imagery(
+    network, pbs: np.ndarray, first_inputs: np.ndarray, references: Mapping[str, np.ndarray],
+    reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH,
+) -> list[str]:
+    """Label of each PB by the smallest imagery distance (see imagery_distances) to a reference."""
+    if not references or set(references) != set(reference_first_inputs):
+        raise ValueError("references and reference_first_inputs need the same, non-empty labels")
+    labels = list(references)
+    d = imagery_distances(network, pbs, first_inputs, np.stack([references[k] for k in labels]),
+                          np.stack([reference_first_inputs[k] for k in labels]), length)
     return [labels[k] for k in np.argmin(d, axis=1)]
 
 

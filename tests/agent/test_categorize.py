@@ -177,3 +177,23 @@ def test_classifier_state_dict_round_trip(tiny):
         fresh.load_state_dict(broken)
     with pytest.raises(ValueError):
         fresh.load_state_dict({k: v for k, v in state.items() if k != "reference_pbs"})
+
+
+def test_imagery_distance_compares_the_imagined_series(tiny):
+    classifier, sequences, labels = tiny
+    net, refs = classifier.network, classifier.references
+    ref_pbs = np.stack([refs[k] for k in labels])
+    firsts = sequences[:, 0]
+    d = cat.imagery_distances(net, ref_pbs, firsts, ref_pbs, firsts)
+    assert d.shape == (3, 3)
+    np.testing.assert_allclose(np.diag(d), 0.0, atol=1e-12)
+    # by hand: generate both series, compare samples 1..13
+    a, b = net.generate(ref_pbs[0], 14, firsts[0]), net.generate(ref_pbs[2], 14, firsts[2])
+    assert d[0, 2] == pytest.approx(np.sqrt(np.sum((a[1:] - b[1:]) ** 2)))
+    # recognised trials are labelled by the imagery of the stored PBs
+    pbs = net.recognize_many(sequences).pb
+    assert cat.classify_by_imagery(net, pbs, firsts, refs, dict(zip(labels, firsts))) == labels
+    with pytest.raises(ValueError, match="first input"):
+        cat.imagery_distances(net, ref_pbs, firsts[:2], ref_pbs, firsts)
+    with pytest.raises(ValueError, match="same"):
+        cat.classify_by_imagery(net, pbs, firsts, refs, {"a": firsts[0]})
