@@ -37,9 +37,12 @@ def parse_size(size: Any) -> tuple[int, int]:
         rows = cols = int(size)
     else:
         try:
-            rows, cols = (int(v) for v in size)
+            values = tuple(size)
+            rows, cols = (int(v) for v in values)
         except (TypeError, ValueError):
             raise ValueError(f"size must be an int or a pair of ints, got {size!r}") from None
+        if any(isinstance(v, (bool, np.bool_)) or v != int(v) for v in values):
+            raise ValueError(f"size must be an int or a pair of ints, got {size!r}")
     if rows < 1 or cols < 1 or rows * cols < 2:
         raise ValueError(f"the grid needs at least 2 cells, got {rows} x {cols}")
     return rows, cols

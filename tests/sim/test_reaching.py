@@ -42,7 +42,8 @@ def test_no_punishment_and_truncation():
     assert not terminated and truncated
 
 
-@pytest.mark.parametrize("kwargs", [{"size": 1}, {"size": 0}, {"size": "x"}, {"size": True},
+@pytest.mark.parametrize("kwargs", [{"size": 1}, {"size": 0}, {"size": "x"}, {"size": True}, {"size": (2, 3.5)},
+                                    {"size": (2, 3, 4)},
                                     {"punishment": -1}, {"punishment": "a"}, {"max_steps": 0}])
 def test_bad_arguments_raise_value_error(kwargs):
     with pytest.raises(ValueError):
