@@ -1,0 +1,1 @@
+"""Reaching with Sigma-Pi neurons (thesis Ch. 4): unified, cubic and unsupervised-then-RL learners."""
