@@ -60,6 +60,7 @@ class RNNPBConfig:
     recognition_tolerance: float = 1e-5  # on the summed |change| of all PB values per iteration
     recognition_patience: int = 20  # consecutive iterations below tolerance
     recognition_max_steps: int = 20_000
+    recognition_closed_loop: bool = False  # beyond the thesis: recognition by generation (recognition.py)
     init_scale: float = 1.0
     undo_error_ratio: float | None = None  # step-undo guard (beyond the thesis), see above
     undo_rate_factor: float = 0.5

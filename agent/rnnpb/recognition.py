@@ -4,6 +4,13 @@ absolute change of all PB values is below `tolerance` (Sec. 5.4.2: 20 iterations
 
 One recognition *step* is one open-loop forward-backward pass over the observed sequence followed
 by one PB update. Sequences in a batch are recognised independently and in parallel.
+
+With `config.recognition_closed_loop` (beyond the thesis) the pass is run in closed loop instead:
+only the first observed sample is fed in, the network's own outputs are fed back, and the PB is
+moved to make the series the network generates match the observed one (recognition by
+generation; BPTT runs through the feedback). In open loop the network sees every observed sample
+and can predict much of the next one from it, so the PB only has to explain what is left; in
+closed loop the PB has to account for the whole series.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import RNNPBConfig
-from .network import ParamLayout, activation, backward, forward, pb_delta
+from .network import ParamLayout, activation, backward, forward, forward_closed_loop, pb_delta
 
 
 @dataclass
@@ -44,7 +51,10 @@ def recognize_batch(
     active = np.arange(n_seq)
     for _ in range(config.recognition_max_steps):
         pb = activation(rho[active])[None]  # Eq. 5.2
-        fp = forward(layout, weights, inputs[active], pb)
+        if config.recognition_closed_loop:
+            fp = forward_closed_loop(layout, weights, sequences[active, 0], pb, inputs.shape[1])
+        else:
+            fp = forward(layout, weights, inputs[active], pb)
         _, grad_pb = backward(layout, weights, fp, targets[active], weights=False)
         rho[active] += config.recognition_rate * pb_delta(grad_pb, pb)[0]  # Eq. 5.1, constant gamma
         steps[active] += 1

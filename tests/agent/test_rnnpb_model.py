@@ -134,3 +134,31 @@ def test_pb_init_of_the_wrong_shape_is_refused(trained):
         trained.recognize_many(sin_sinc(), pb_init=np.zeros((3, 1)))
     per_sequence = trained.recognize_many(sin_sinc(), pb_init=np.array([[0.2], [-0.2]]))
     np.testing.assert_allclose(per_sequence.history[0, :, 0], [0.2, -0.2])
+
+
+def test_closed_loop_recognition_finds_the_pb_whose_generated_series_fits(trained):
+    from dataclasses import replace
+
+    from agent.rnnpb.network import forward_closed_loop
+
+    twin = RNNPB(replace(trained.config, recognition_closed_loop=True), seed=0)
+    twin.load_state_dict(trained.state_dict())
+    data = sin_sinc()
+    batch = twin.recognize_many(data)
+    # The first step moves the PB down the gradient of the closed-loop error (not the open-loop one).
+    one = replace(twin.config, recognition_max_steps=1)
+    from agent.rnnpb.recognition import recognize_batch
+
+    rho0 = np.zeros((2, 1))
+    moved = recognize_batch(one, twin.params, data, rho0).rho
+
+    def closed_loop_error(rho):
+        fp = forward_closed_loop(twin.layout, twin.params[None], data[:, 0], (1.7159 * np.tanh(2 / 3 * rho))[None], 10)
+        return 0.5 * np.sum((fp.outputs[0] - data[:, 1:]) ** 2, axis=(1, 2))
+
+    eps = 1e-6
+    slope = (closed_loop_error(rho0 + eps) - closed_loop_error(rho0 - eps)) / (2 * eps)
+    np.testing.assert_allclose(moved[:, 0], -twin.config.recognition_rate * slope, rtol=1e-5, atol=1e-10)
+    # recognition lowers the closed-loop error of both series well below that at PB = 0
+    assert np.all(closed_loop_error(batch.rho) < 0.5 * closed_loop_error(rho0))
+    assert batch.converged[0] and np.isclose(batch.pb[0, 0], trained.stored_pb[0, 0], atol=0.1)
