@@ -98,7 +98,7 @@ class TrialConfig:
     physics_hz: int = 240
     sample_hz: float = 10.0
     timing_jitter: float = 0.1  # each duration is scaled by U(1 - j, 1 + j)
-    grip_offset_m: float = 0.003  # std of the brick's position in the hand, per axis
+    grip_offset_m: float = 0.0015  # std of the brick's position in the hand, per axis (see docs/bricks.md)
     grip_tilt_deg: float = 2.0  # std of its tilt about the two in-plane axes
     grip_spin_deg: float = 5.0  # std of its rotation about the prism axis
     servo_error_deg: float = 0.5  # std of the offset with which each movement ends

@@ -19,6 +19,12 @@ experiment categorize (reads the data set, records it first if the file is missi
   the vision of the two trained prototypes only, or to both modalities; the PBs of the noisy
   series, their linear separability and the de-noised series.
 
+Beyond the thesis, Exp. 1 and 2 also recognise every trial in closed loop (recognition by
+generation, agent/rnnpb/recognition.py) and label it by the imagery distance as well as by the PB
+distance (agent/categorize.py); `methods` in the JSON holds all four error rates
+(open_loop / closed_loop x pb_distance / imagery); `error_rate` stays the thesis's rule (open-loop
+recognition, Euclidean PB distance), `closed_loop_imagery_error_rate` is ours.
+
 Figures go next to the JSON as PNG; see services/experiments/categorize_figures.py.
 """
 
@@ -120,7 +126,9 @@ def _dataset(path: Path, seed: int, echo) -> dict[str, Any]:
 # the Eq. 5.3 constant and the initial Rprop rate, from a small sweep on the brick prototypes
 # (docs/results.md): with the library defaults (eta 0.01, k = 1) and with k = 5 some runs
 # diverged after some thousand epochs; k = 2 did not, and spread the PBs of the eight prototypes.
-RNNPB_SETTINGS = {"eta_initial": 0.01, "pb_rate_scale": 2.0}
+# The step-undo guard (agent/rnnpb/config.py, beyond the thesis) takes back an update that raises
+# the training error by more than 1.5x, so that a late blow-up cannot undo a converging run.
+RNNPB_SETTINGS = {"eta_initial": 0.01, "pb_rate_scale": 2.0, "undo_error_ratio": 1.5}
 
 
 def _network(convergence: float, seed: int):
@@ -147,10 +155,10 @@ def _train(net, sequences: np.ndarray, max_epochs: int) -> dict[str, Any]:
         "wall_seconds": time.perf_counter() - start}}
 
 
-def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     start = time.perf_counter()
     batch = net.recognize_many(series)
-    return batch.pb, batch.steps, time.perf_counter() - start
+    return batch.pb, batch.steps, batch.converged, time.perf_counter() - start
 
 
 def _denoise(net, pbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,12 +169,33 @@ def _denoise(net, pbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return index, clean
 
 
+def _closed_loop_twin(net):
+    """The same trained network, recognising in closed loop (agent/rnnpb/recognition.py)."""
+    from dataclasses import replace
+
+    from agent.rnnpb import RNNPB
+
+    twin = RNNPB(replace(net.config, recognition_closed_loop=True))
+    twin.load_state_dict(net.state_dict())
+    return twin
+
+
+def _errors(predictions: dict[str, dict[str, list[str]]], true) -> dict[str, dict[str, float]]:
+    from agent.categorize import error_rate
+
+    return {mode: {rule: error_rate(p, true) for rule, p in rules.items()} for mode, rules in predictions.items()}
+
+
+def _wrong(predicted, true) -> list[dict[str, Any]]:
+    return [{"trial": i, "true": str(t), "predicted": p} for i, (p, t) in enumerate(zip(predicted, true)) if p != t]
+
+
 def _mse(a, b) -> float:
     return float(np.mean((np.asarray(a) - np.asarray(b)) ** 2))
 
 
 def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import BrickClassifier, baseline_predictions, classify_nearest, error_rate
+    from agent.categorize import BrickClassifier, baseline_predictions, classify_by_imagery, classify_nearest, error_rate
     from services.experiments import categorize_figures as figs
     from services.tasks.categorization import save_classifier
 
@@ -174,8 +203,14 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     net = _network(1e-6, seed)
     training = _train(net, protos, max_epochs)
     references = dict(zip(labels, net.stored_pb))
-    pbs, steps, rec_wall = _recognise(net, data["series"])
+    pbs, steps, settled, rec_wall = _recognise(net, data["series"])
     predicted = classify_nearest(pbs, references)
+    # Beyond the thesis: recognition in closed loop, and the imagery distance (agent/categorize.py)
+    cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
+    firsts, stored_firsts = data["series"][:, 0], dict(zip(labels, net.stored_first_inputs))
+    predictions = {mode: {"pb_distance": classify_nearest(p, references),
+                          "imagery": classify_by_imagery(net, p, firsts, references, stored_firsts)}
+                   for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     baselines = baseline_predictions(protos, labels, data["series"], seed)
     # Fig. 5.13: the prototypes fed one after the other, PB carried over (continuous recognition)
     net.reset_recognition()
@@ -190,6 +225,9 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     wrong = [i for i, (p, t) in enumerate(zip(predicted, data["labels"])) if p != t]
     figs.pb_space(out / "categorize-exp1-pb-space.png", "Exp. 1: all eight prototypes trained (Fig. 5.11)",
                   pbs, data["labels"], predicted, references)
+    figs.pb_space(out / "categorize-exp1-pb-space-closed-loop.png",
+                  "Exp. 1, closed-loop recognition, labels by imagery distance", cl_pbs, data["labels"],
+                  predictions["closed_loop"]["imagery"], references)
     figs.retrieval(out / "categorize-exp1-retrieval.png", "Retrieval of the heavy star (Fig. 5.12 left)",
                    protos[star], retrieved)
     figs.recognition(out / "categorize-exp1-recognition.png", labels, continuous)
@@ -197,12 +235,18 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     return {
         "experiment": 1, "n_trials": len(predicted), "labels": labels, "training": training["summary"],
         "error_rate": error_rate(predicted, data["labels"]),
+        "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], data["labels"]),
+        "methods": _errors(predictions, data["labels"]),
+        "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], data["labels"]),
+        "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
+        "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
+        "closed_loop_trial_pbs": cl_pbs.tolist(),
         "mlp_error_rate": error_rate(baselines["mlp"], data["labels"]),
         "svc_error_rate": error_rate(baselines["svc"], data["labels"]),
         "misclassified": [{"trial": i, "true": str(data["labels"][i]), "predicted": predicted[i]} for i in wrong],
         "prototype_pbs": {k: [float(v) for v in references[k]] for k in labels},
         "recognition_steps_mean": float(np.mean(steps)), "recognition_steps_max": int(np.max(steps)),
-        "recognition_wall_seconds": rec_wall,
+        "recognition_unsettled": int(np.sum(~settled)), "recognition_wall_seconds": rec_wall,
         "continuous_recognition_steps": [r.steps for r in continuous],
         "retrieval_mse_heavy_star": _mse(retrieved, protos[star]),
         "imagery_mse": {k: _mse(imagery[k], proto_of[k]) for k in labels},
@@ -231,27 +275,43 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
 
 
 def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import centroids, classify_nearest, error_rate
+    from agent.categorize import centroids, classify_by_imagery, classify_nearest, error_rate
     from services.experiments import categorize_figures as figs
 
     net, training, labels, protos = _exp2_network(data, seed, max_epochs, out)
-    pbs, steps, rec_wall = _recognise(net, data["series"])
+    pbs, steps, settled, rec_wall = _recognise(net, data["series"])
     true = data["labels"]
     trained_refs = dict(zip(EXP2_TRAINED, net.stored_pb))
     two = np.isin(true, EXP2_TRAINED)
     two_error = error_rate(classify_nearest(pbs[two], trained_refs), true[two])
+    firsts = data["series"][:, 0]
+    cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
+
+    def label(subject: np.ndarray, subject_firsts: np.ndarray, p: np.ndarray, keep: np.ndarray) -> dict[str, list[str]]:
+        """Both rules against the centroids (and mean first samples) of the trials in `keep`."""
+        centres = centroids(p[keep], true[keep])
+        starts = {k: firsts[keep & (true == k)].mean(axis=0) for k in centres}
+        return {"pb_distance": classify_nearest(subject, centres),
+                "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts)}
+
+    predictions, loo_predictions = {}, {}
+    for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)):
+        predictions[mode] = label(p, firsts, p, np.ones(len(true), dtype=bool))
+        # Beyond the thesis: leave-one-out centroids (a trial does not pull its own centre)
+        rows = [label(p[i:i + 1], firsts[i:i + 1], p, np.arange(len(true)) != i) for i in range(len(true))]
+        loo_predictions[mode] = {rule: [row[rule][0] for row in rows] for rule in predictions[mode]}
     centres = centroids(pbs, true)
-    predicted = classify_nearest(pbs, centres)
-    # Beyond the thesis: leave-one-out centroids (a trial does not pull its own centre)
-    loo = []
-    for i in range(len(true)):
-        keep = np.arange(len(true)) != i
-        loo.append(classify_nearest(pbs[i:i + 1], centroids(pbs[keep], true[keep]))[0])
+    predicted = predictions["open_loop"]["pb_distance"]
+    loo = loo_predictions["open_loop"]["pb_distance"]
     star = labels.index("heavy-star")
     generated = net.generate(centres["heavy-star"], 14, protos[star][0])
     figs.pb_space(out / "categorize-exp2-pb-space.png",
                   "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
                   pbs, true, predicted, trained_refs, centres=centres)
+    figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
+                  "Exp. 2, closed-loop recognition, labels by imagery distance", cl_pbs, true,
+                  predictions["closed_loop"]["imagery"], dict(zip(EXP2_TRAINED, net.stored_pb)),
+                  centres=centroids(cl_pbs, true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    "Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)", protos[star], generated)
     wrong = [i for i, (p, t) in enumerate(zip(predicted, true)) if p != t]
@@ -261,9 +321,16 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "trained_categories_error_rate": two_error,
         "error_rate": error_rate(predicted, true),
         "leave_one_out_error_rate": error_rate(loo, true),
+        "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
+        "methods": _errors(predictions, true), "methods_leave_one_out": _errors(loo_predictions, true),
+        "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
+        "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
+        "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
+        "closed_loop_trial_pbs": cl_pbs.tolist(),
         "misclassified": [{"trial": i, "true": str(true[i]), "predicted": predicted[i]} for i in wrong],
         "centroids": {k: [float(v) for v in c] for k, c in centres.items()},
-        "recognition_steps_mean": float(np.mean(steps)), "recognition_wall_seconds": rec_wall,
+        "recognition_steps_mean": float(np.mean(steps)), "recognition_unsettled": int(np.sum(~settled)),
+        "recognition_wall_seconds": rec_wall,
         "generation_mse_heavy_star": _mse(generated, protos[star]),
         "trial_pbs": pbs.tolist(), "trial_labels": true.tolist(), "predicted": predicted,
         "thesis": {"error_rate": 0.025, "trained_pb_distance": 1.39, "exp1_pb_distance": 1.35},
@@ -361,7 +428,8 @@ def register(groups) -> None:
     ) -> None:
         """Categorize bricks with the RNNPB (thesis Sec. 5.4.2-5.4.4)."""
         result = run(exp, dataset, seed, max_epochs, out, typer.echo, noise_repeats)
-        keys = ("error_rate", "mlp_error_rate", "svc_error_rate", "leave_one_out_error_rate")
+        keys = ("error_rate", "closed_loop_imagery_error_rate", "mlp_error_rate", "svc_error_rate",
+                "leave_one_out_error_rate", "methods", "methods_leave_one_out")
         summary = {k: result[k] for k in keys if k in result}
         for condition, levels in result.get("conditions", {}).items():
             summary[f"{condition}_linear_separability"] = [lv["linear_separability"] for lv in levels]
