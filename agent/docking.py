@@ -38,8 +38,10 @@ class DockingConfig:
       so 1.0 here is a gradient step of 0.01 on v. With beta_s = 100 the bracket of Eq. 3.16 is
       small except for inputs near a feature boundary, so the non-local rule needs a larger rate
       than the local one; 1.0 was best for it in the same sweep (0.1 and 5.0 were worse).
-    * `w_init_scale`, `q_init_scale`: W starts uniform in [0, w_init_scale) (then normalised, so
-      the scale only matters relative to 0); Q starts uniform in [0, q_init_scale). A small
+    * `w_init_spread`, `q_init_scale`: W starts uniform in [1 - w_init_spread, 1) (then each row
+      is normalised; spread 1 is plain U(0, 1)); Q starts uniform in [0, q_init_scale). A small
+      spread makes every untrained unit respond alike to any input, so a unit that has learned
+      one landmark view only wins for similar views and fresh units can capture the others. A small
       positive Q start is needed for the non-local rule: with Q = 0 its bracket (Q_ij - sum_k
       Q_ik s_k) is zero and W could not move before Q has learned anything.
     """
@@ -54,7 +56,7 @@ class DockingConfig:
     lr_q: float = 0.1
     lr_w: float = 1.0
     rule: Literal["nonlocal", "local"] = "nonlocal"  # Eq. 3.16 or Eq. 3.8 without the bracket
-    w_init_scale: float = 1.0
+    w_init_spread: float = 1.0
     q_init_scale: float = 0.01
 
     def __post_init__(self) -> None:
@@ -64,7 +66,9 @@ class DockingConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.n_actions < 2:
             raise ValueError(f"n_actions must be at least 2, got {self.n_actions}")
-        for name in ("beta_s", "beta_a_train", "beta_a_test", "w_init_scale"):
+        if not 0.0 < self.w_init_spread <= 1.0:
+            raise ValueError(f"w_init_spread must lie in (0, 1], got {self.w_init_spread!r}")
+        for name in ("beta_s", "beta_a_train", "beta_a_test"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -182,7 +186,8 @@ class DockingAgent:
         self.learning = True
         self.rng = np.random.default_rng(seed)
         c = config
-        self.W = rectify_normalize(self.rng.uniform(0.0, c.w_init_scale, (c.n_features, c.n_inputs)))
+        W0 = self.rng.uniform(1.0 - c.w_init_spread, 1.0, (c.n_features, c.n_inputs))
+        self.W = rectify_normalize(W0)
         self.Q = self.rng.uniform(0.0, c.q_init_scale, (c.n_actions, c.n_features))
         self._pending_input = np.zeros(c.n_inputs)
         self._pending_action = -1  # -1: no episode in progress

@@ -45,6 +45,8 @@ class DockingRun:
     curriculum_fraction: float = 0.5
     lr_q: float | None = None  # None: DockingConfig's default
     lr_w: float | None = None
+    beta_a_train: float | None = None  # None: the thesis's 2
+    w_init_spread: float | None = None  # None: DockingConfig's default
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
 
@@ -138,7 +140,12 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     make = dict(scenario=run.scenario, turn_actions=run.turn_actions)
     train_env = gym.make("enact/Docking-v0", **make).unwrapped
     eval_env = gym.make("enact/Docking-v0", **make).unwrapped
-    overrides = {k: v for k, v in (("lr_q", run.lr_q), ("lr_w", run.lr_w)) if v is not None}
+    overrides = {
+        key: value
+        for key, value in (("lr_q", run.lr_q), ("lr_w", run.lr_w), ("beta_a_train", run.beta_a_train),
+                             ("w_init_spread", run.w_init_spread))
+        if value is not None
+    }
     config = DockingConfig(
         n_features=4 if run.scenario == "simple" else 36,
         n_actions=int(train_env.action_space.n),
@@ -343,6 +350,8 @@ def register(groups) -> None:
         curriculum_fraction: float = typer.Option(0.5, help="complex: share of training to grow the start region"),
         lr_q: float = typer.Option(None, help="override DockingConfig.lr_q"),
         lr_w: float = typer.Option(None, help="override DockingConfig.lr_w"),
+        beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
+        w_init_spread: float = typer.Option(None, help="W starts U(1 - spread, 1), row-normalised"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -351,7 +360,8 @@ def register(groups) -> None:
                 scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
-                lr_q=lr_q, lr_w=lr_w, out=out,
+                lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
+                w_init_spread=w_init_spread, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
