@@ -99,3 +99,13 @@ def test_2x2_converges_to_zero_error():
 def test_bad_config_raises_value_error(bad):
     with pytest.raises(ValueError):
         UnifiedSigmaPi(4, 9, 1, UnifiedConfig(**bad), generator=torch.Generator())
+
+
+def test_rearrange_by_invariance_orders_units_by_their_move():
+    from agent.reaching.common import rearrange_by_invariance
+
+    correct = torch.as_tensor(GridGeometry(2, 2).correct_action())
+    shuffle = torch.randperm(9, generator=torch.Generator().manual_seed(0))
+    state_of_pair = shuffle[correct]  # unit shuffle[k] wins every pair whose move is k
+    order = rearrange_by_invariance(state_of_pair, correct, 9)
+    assert torch.equal(order, shuffle)  # column k of Q[:, order] is the unit of move k
