@@ -61,6 +61,7 @@ class RNNPBConfig:
     recognition_patience: int = 20  # consecutive iterations below tolerance
     recognition_max_steps: int = 20_000
     recognition_closed_loop: bool = False  # beyond the thesis: recognition by generation (recognition.py)
+    recognition_backoff: float = 1.0  # beyond the thesis when < 1: rate shrinks on sign flips (recognition.py)
     init_scale: float = 1.0
     undo_error_ratio: float | None = None  # step-undo guard (beyond the thesis), see above
     undo_rate_factor: float = 0.5
@@ -78,6 +79,8 @@ class RNNPBConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.undo_error_ratio is not None and not float(self.undo_error_ratio) > 1:
             raise ValueError(f"undo_error_ratio must be > 1 (or None), got {self.undo_error_ratio}")
+        if not 0 < float(self.recognition_backoff) <= 1:
+            raise ValueError(f"recognition_backoff must be in (0, 1], got {self.recognition_backoff}")
         if not 0 < float(self.undo_rate_factor) < 1:
             raise ValueError(f"undo_rate_factor must be in (0, 1), got {self.undo_rate_factor}")
         if not self.eta_min <= self.eta_initial <= self.eta_max:

@@ -11,6 +11,13 @@ moved to make the series the network generates match the observed one (recogniti
 generation; BPTT runs through the feedback). In open loop the network sees every observed sample
 and can predict much of the next one from it, so the PB only has to explain what is left; in
 closed loop the PB has to account for the whole series.
+
+With `config.recognition_backoff` < 1 (beyond the thesis; 1 is the thesis's constant gamma), each
+PB unit's rate is multiplied by the backoff whenever its update changes sign from the previous
+iteration, and grows again by xi_plus (Eq. 5.5's factor, capped at gamma) while it keeps its sign:
+a constant gamma that is too large for the local curvature makes the PB jump back and
+forth forever (seen in up to 94 % of the brick trials for some networks), and the backoff lets it
+settle, in the spirit of the adaptive rates of Eq. 5.5.
 """
 
 from __future__ import annotations
@@ -49,6 +56,8 @@ def recognize_batch(
     converged = np.zeros(n_seq, dtype=bool)
     history = [activation(rho)]
     active = np.arange(n_seq)
+    rate = np.full((n_seq, config.n_pb), float(config.recognition_rate))  # per sequence and PB unit
+    last_update = np.zeros((n_seq, config.n_pb))
     for _ in range(config.recognition_max_steps):
         pb = activation(rho[active])[None]  # Eq. 5.2
         if config.recognition_closed_loop:
@@ -56,7 +65,14 @@ def recognize_batch(
         else:
             fp = forward(layout, weights, inputs[active], pb)
         _, grad_pb = backward(layout, weights, fp, targets[active], weights=False)
-        rho[active] += config.recognition_rate * pb_delta(grad_pb, pb)[0]  # Eq. 5.1, constant gamma
+        direction = pb_delta(grad_pb, pb)[0]
+        if config.recognition_backoff < 1:
+            product = direction * last_update[active]
+            grown = np.minimum(rate[active] * config.xi_plus, config.recognition_rate)  # never above gamma
+            rate[active] = np.where(product < 0, rate[active] * config.recognition_backoff,
+                                    np.where(product > 0, grown, rate[active]))
+            last_update[active] = direction
+        rho[active] += rate[active] * direction  # Eq. 5.1 (constant gamma unless it backs off)
         steps[active] += 1
         new_pb = activation(rho)
         change = np.abs(new_pb[active] - history[-1][active]).sum(axis=1)

@@ -128,7 +128,10 @@ def _dataset(path: Path, seed: int, echo) -> dict[str, Any]:
 # diverged after some thousand epochs; k = 2 did not, and spread the PBs of the eight prototypes.
 # The step-undo guard (agent/rnnpb/config.py, beyond the thesis) takes back an update that raises
 # the training error by more than 1.5x, so that a late blow-up cannot undo a converging run.
-RNNPB_SETTINGS = {"eta_initial": 0.01, "pb_rate_scale": 2.0, "undo_error_ratio": 1.5}
+# The recognition backoff (agent/rnnpb/recognition.py, beyond the thesis; 0.9 = xi_minus) shrinks a
+# PB unit's rate when its update flips sign: with gamma = 0.1 constant, up to 94 % of the trials
+# never settled for some seeds.
+RNNPB_SETTINGS = {"eta_initial": 0.01, "pb_rate_scale": 2.0, "undo_error_ratio": 1.5, "recognition_backoff": 0.9}
 
 
 def _network(convergence: float, seed: int):

@@ -162,3 +162,19 @@ def test_closed_loop_recognition_finds_the_pb_whose_generated_series_fits(traine
     # recognition lowers the closed-loop error of both series well below that at PB = 0
     assert np.all(closed_loop_error(batch.rho) < 0.5 * closed_loop_error(rho0))
     assert batch.converged[0] and np.isclose(batch.pb[0, 0], trained.stored_pb[0, 0], atol=0.1)
+
+
+def test_recognition_backoff_lets_an_oscillating_pb_settle(trained):
+    from dataclasses import replace
+
+    reference = trained.recognize_many(sin_sinc()).pb  # gamma = 0.1 settles
+    results = {}
+    for backoff in (1.0, 0.9):
+        twin = RNNPB(replace(trained.config, recognition_rate=1, recognition_backoff=backoff, recognition_max_steps=2000))
+        twin.load_state_dict(trained.state_dict())
+        results[backoff] = twin.recognize_many(sin_sinc())
+    assert not results[1.0].converged.any()  # gamma = 1 jumps back and forth for ever
+    assert results[0.9].converged.all() and np.all(results[0.9].steps < 200)
+    np.testing.assert_allclose(results[0.9].pb, reference, atol=1e-3)
+    with pytest.raises(ValueError, match="recognition_backoff"):
+        RNNPBConfig(recognition_backoff=0.0)
