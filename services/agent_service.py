@@ -196,6 +196,9 @@ class AgentService:
                 task.robot_lost()
         else:
             self.alive_robots.add(robot)
+            task = self.by_robot.get(robot)
+            if task is not None:
+                task.robot_returned()
 
     def _on_rpc(self, key: str, query: zenoh.Query, _kind: Any) -> None:
         method = wire.last_chunk(key)

@@ -41,6 +41,7 @@ REASONS = (
     "bad_command",
 )
 DTYPES = ("uint8", "int32", "int64", "float32", "float64")
+_WIRE_DTYPES = {name: np.dtype(name).newbyteorder("<") for name in DTYPES}  # the body is little-endian
 ENCODINGS = ("raw", "png", "jpeg", "json")
 EVENT_TYPES = ("episode_start", "step", "episode_end")
 
@@ -236,10 +237,11 @@ def decode_sensor(payload: bytes, *, robot: str, stream: str, max_bytes: int) ->
         raise Rejected("bad_shape", f"shape {shape!r} is not a list of at most 4 sizes")
     count = math.prod(shape)
     if encoding == "raw":
-        expected = count * np.dtype(dtype).itemsize
+        wire_dtype = _WIRE_DTYPES[dtype]
+        expected = count * wire_dtype.itemsize
         if len(body) != expected:
             raise Rejected("bad_shape", f"body has {len(body)} bytes, shape {shape} of {dtype} needs {expected}")
-        array = np.frombuffer(body, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
+        array = np.frombuffer(body, dtype=wire_dtype).reshape(shape)
     elif encoding == "json":
         try:
             array = np.asarray(header.get("values"), dtype=dtype)

@@ -69,7 +69,11 @@ class Task:
         if key == self._last_key:
             return self._last_motor  # a re-sent observation: answer again, learn nothing
         if self._last_key is not None and key < self._last_key:
-            return None  # a late part of a step already passed
+            if event is None or event.type != "episode_start":
+                return None  # a late part of a step already passed
+            # an episode_start behind us: the robot restarted and counts from 0 again
+            self._last_key = None
+            self._pending.clear()
         pending = self._pending.setdefault(key, _Pending())
         if event is not None:
             pending.event = event
@@ -126,6 +130,11 @@ class Task:
             self.learner.abort_episode()
             self.lost_episodes += 1
             self._end_episode(success=False, truncated=True)
+        self._pending.clear()
+        self._last_key = None
+
+    def robot_returned(self) -> None:
+        """The robot's liveliness token is back: whatever it sends next starts afresh."""
         self._pending.clear()
         self._last_key = None
 

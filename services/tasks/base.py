@@ -35,9 +35,13 @@ class StreamSpec:
     shape: tuple[int | None, ...]
     dtypes: tuple[str, ...]
 
+    def __post_init__(self) -> None:
+        # dtype objects compare and hash cheaply; dtype.name is a slow property on the hot path
+        object.__setattr__(self, "_accepted", frozenset(np.dtype(d).newbyteorder("=") for d in self.dtypes))
+
     def problem(self, array: np.ndarray) -> tuple[str, str] | None:
         """(reason, detail) if `array` does not fit this stream, else None."""
-        if array.dtype.name not in self.dtypes:
+        if array.dtype.newbyteorder("=") not in self._accepted:
             return "bad_dtype", f"{self.name}: dtype {array.dtype.name}, expected one of {self.dtypes}"
         if len(array.shape) != len(self.shape) or any(
             want is not None and got != want for got, want in zip(array.shape, self.shape)

@@ -145,3 +145,18 @@ def test_a_step_whose_values_are_refused_is_not_taken_and_can_be_resent():
     task.offer_event(event("episode_start", 0, 0))
     task.offer_sensor(sample("b", 0, 0))
     assert task.offer_sensor(sample("a", 0, 0, 1.0)) is not None
+
+
+def test_a_restarted_robot_counting_from_zero_is_followed():
+    task = make_task()
+    for episode in (7, 8):
+        for part in (event("episode_start", episode, 0), sample("a", episode, 0), sample("b", episode, 0)):
+            task.offer_sensor(part) if isinstance(part, SensorSample) else task.offer_event(part)
+    # late messages of the old life arrive after the robot was lost, then it restarts at episode 0
+    task.robot_lost()
+    task.offer_event(event("episode_start", 9, 0))
+    task.offer_sensor(sample("a", 9, 0))
+    task.offer_sensor(sample("b", 9, 0))
+    task.offer_event(event("episode_start", 0, 0))
+    task.offer_sensor(sample("a", 0, 0))
+    assert task.offer_sensor(sample("b", 0, 0)) == {"episode": 0, "step": 0, "body": {"action": 1}}
