@@ -141,7 +141,7 @@ def test_closed_loop_recognition_finds_the_pb_whose_generated_series_fits(traine
 
     from agent.rnnpb.network import forward_closed_loop
 
-    twin = RNNPB(replace(trained.config, recognition_closed_loop=True), seed=0)
+    twin = RNNPB(replace(trained.config, recognition_closed_loop=True, recognition_max_steps=3000), seed=0)
     twin.load_state_dict(trained.state_dict())
     data = sin_sinc()
     batch = twin.recognize_many(data)
