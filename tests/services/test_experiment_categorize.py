@@ -65,11 +65,19 @@ def test_experiments_write_json_and_figures(recorded):
     assert len(one["prototype_pbs"]) == 8
     two = json.loads((out / "categorize-exp2.json").read_text())
     assert two["trained"] == ["light-circle", "heavy-triangle"] and 0.0 <= two["error_rate"] <= 1.0
+    for result in (one, two):  # both recognition modes x both distances; the headline entries agree
+        assert set(result["methods"]) == {"open_loop", "closed_loop"}
+        assert all(set(rules) == {"pb_distance", "imagery"} for rules in result["methods"].values())
+        assert result["methods"]["open_loop"]["pb_distance"] == result["error_rate"]
+        assert result["methods"]["closed_loop"]["imagery"] == result["closed_loop_imagery_error_rate"]
+        assert len(result["closed_loop_trial_pbs"]) == 8
+    assert set(two["methods_leave_one_out"]) == {"open_loop", "closed_loop"}
     three = json.loads((out / "categorize-exp3.json").read_text())
     assert set(three["conditions"]) == {"vision", "both"}
     assert all(0.0 <= level["linear_separability"] <= 1.0 for level in three["conditions"]["both"])
     for name in ("exp1-pb-space", "exp1-retrieval", "exp1-recognition", "prototypes", "exp2-pb-space",
-                 "exp2-generation", "exp3-noise-vision", "exp3-noise-both"):
+                 "exp2-generation", "exp3-noise-vision", "exp3-noise-both", "exp1-pb-space-closed-loop",
+                 "exp2-pb-space-closed-loop"):
         png = out / f"categorize-{name}.png"
         assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert (out / "categorize-classifier.safetensors").exists()
