@@ -25,7 +25,8 @@ distance (agent/categorize.py); `methods` in the JSON holds all four error rates
 (open_loop / closed_loop x pb_distance / imagery); `error_rate` stays the thesis's rule (open-loop
 recognition, Euclidean PB distance), `closed_loop_imagery_error_rate` is ours.
 
-Figures go next to the JSON as PNG; see services/experiments/categorize_figures.py.
+Figures go next to the JSON as PNG; see services/experiments/categorize_figures.py. The data set
+code is in services/experiments/categorize_dataset.py.
 """
 
 from __future__ import annotations
@@ -38,85 +39,11 @@ from typing import Any
 import numpy as np
 import typer
 
-DEFAULT_DATASET = Path("results/bricks-dataset.npz")
-DATASET_FORMAT = "enact-bricks-v1"
+from .categorize_dataset import (  # noqa: F401  (re-exported: the data set lives next door)
+    DATASET_FORMAT, DEFAULT_DATASET, _dataset, load_dataset, record_dataset, save_dataset,
+)
 EXP2_TRAINED = ("light-circle", "heavy-triangle")
 NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
-
-
-# ----------------------------------------------------------------------------------- data set
-
-
-def record_dataset(trials_per_category: int = 10, seed: int = 0, echo=None, config=None) -> dict[str, np.ndarray]:
-    """Record trials_per_category trials of each brick; returns the arrays of the .npz file.
-    `config` (a sim.bricks.TrialConfig) defaults to the standard trial."""
-    from dataclasses import asdict
-
-    from sim.brick_shapes import LABELS, Brick
-    from sim.bricks import BrickEnv, record_trial
-    from sim.brick_vision import HU_HIGH, HU_LOW
-    from sim.bricks import TORQUE_HIGH, TORQUE_LOW
-
-    if not 1 <= trials_per_category <= 1000:
-        raise ValueError("trials_per_category must be within 1..1000")
-    env = BrickEnv(config=config)
-    start = time.perf_counter()
-    rows: dict[str, list] = {k: [] for k in ("series", "labels", "shapes", "weights", "hu1", "torque", "trial_seeds")}
-    try:
-        for label in LABELS:
-            brick = Brick.from_label(label)
-            for _ in range(trials_per_category):
-                trial_seed = seed * 1_000_000 + len(rows["labels"])
-                trial = record_trial(env, label, seed=trial_seed)
-                for key, value in (("series", trial["series"]), ("labels", label), ("shapes", brick.shape),
-                                   ("weights", brick.weight), ("hu1", trial["hu1"]), ("torque", trial["torque"]),
-                                   ("trial_seeds", trial_seed)):
-                    rows[key].append(value)
-            if echo:
-                echo(f"  {label}: {trials_per_category} trials, {time.perf_counter() - start:.1f} s so far")
-        wall, steps = time.perf_counter() - start, env.physics_steps
-        meta = {
-            "format": DATASET_FORMAT, "seed": seed, "trials_per_category": trials_per_category,
-            "trial_config": asdict(env.config), "physics_steps": steps, "wall_seconds": wall,
-            "scaling": {"hu_low": HU_LOW, "hu_high": HU_HIGH, "torque_low": TORQUE_LOW, "torque_high": TORQUE_HIGH},
-        }
-    finally:
-        env.close()
-    data = {k: np.asarray(v) for k, v in rows.items()}
-    data["series"] = data["series"].astype(np.float32)
-    data["meta"] = np.asarray(json.dumps(meta))
-    return data
-
-
-def save_dataset(path: Path, data: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **data)
-
-
-def load_dataset(path: Path) -> dict[str, Any]:
-    """The arrays of a data set file, with `meta` decoded; ValueError if it is not one."""
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            data = {k: archive[k] for k in archive.files}
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"cannot read brick data set {str(path)!r}: {exc}") from None
-    missing = {"series", "labels", "shapes", "weights", "meta"} - set(data)
-    if missing:
-        raise ValueError(f"{str(path)!r} is not a brick data set: missing {sorted(missing)}")
-    data["meta"] = json.loads(str(data["meta"]))
-    if data["meta"].get("format") != DATASET_FORMAT or data["series"].ndim != 3 or data["series"].shape[1:] != (14, 2):
-        raise ValueError(f"{str(path)!r} is not a {DATASET_FORMAT} data set")
-    data["series"] = data["series"].astype(np.float64)
-    for key in ("labels", "shapes", "weights"):
-        data[key] = data[key].astype(str)
-    return data
-
-
-def _dataset(path: Path, seed: int, echo) -> dict[str, Any]:
-    if not path.exists():
-        echo(f"{path} not found: recording it (10 trials per brick, seed {seed})")
-        save_dataset(path, record_dataset(10, seed, echo))
-    return load_dataset(path)
 
 
 # ----------------------------------------------------------------------------------- experiments
