@@ -233,10 +233,13 @@ class ClassifierConfig:
     online: bool = True
     min_samples: int = 2
     series_length: int = SERIES_LENGTH
+    distance: str = "pb"  # "pb": Euclidean in PB space (thesis); "imagery": imagery_distances (ours)
 
     def __post_init__(self) -> None:
         if not 2 <= self.min_samples <= self.series_length:
             raise ValueError("need 2 <= min_samples <= series_length")
+        if self.distance not in ("pb", "imagery"):
+            raise ValueError(f"distance must be 'pb' or 'imagery', got {self.distance!r}")
 
 
 class BrickClassifier:
@@ -246,9 +249,14 @@ class BrickClassifier:
     Observations are (2,) arrays (vision, proprio). The reset observation (the holding pose before
     the motor sequence, see sim/bricks.py) is not part of the series. The action is always 0: the
     motor sequence is fixed. `learning` has no effect: the network was trained beforehand.
+
+    With config.distance == "imagery" the labels come from imagery_distances; each reference then
+    needs a first sample: `reference_first_inputs` (K, 2), by default the network's stored first
+    samples (when the references are the stored prototypes' PBs, in the stored order).
     """
 
-    def __init__(self, network, references: Mapping[str, np.ndarray], config: ClassifierConfig | None = None):
+    def __init__(self, network, references: Mapping[str, np.ndarray], config: ClassifierConfig | None = None,
+                 reference_first_inputs: np.ndarray | None = None):
         if not references:
             raise ValueError("the classifier needs at least one reference PB")
         self.network = network
@@ -257,10 +265,26 @@ class BrickClassifier:
         self.reference_pbs = np.stack([np.asarray(references[k], dtype=np.float64) for k in self.labels])
         if self.reference_pbs.shape[1] != network.config.n_pb:
             raise ValueError(f"reference PBs have {self.reference_pbs.shape[1]} values, the network {network.config.n_pb}")
+        self._reference_first_inputs = reference_first_inputs
+        if self.config.distance == "imagery" and (reference_first_inputs is not None or len(network.stored_first_inputs)):
+            self.reference_first_inputs  # noqa: B018  (fail now, not at the first sample; an untrained
+            #                              network, about to be loaded, is checked when it is used)
         self.learning = False
         self._series: list[np.ndarray] | None = None
         self.latest: dict[str, Any] | None = None  # the last (possibly partial) recognition
         self.online_history: list[dict[str, Any]] = []  # one entry per recognised prefix of this trial
+
+    @property
+    def reference_first_inputs(self) -> np.ndarray:
+        """(K, 2) first sample of each reference's series (for the imagery distance)."""
+        firsts = self._reference_first_inputs
+        if firsts is None:
+            firsts = self.network.stored_first_inputs
+        firsts = np.asarray(firsts, dtype=np.float64)
+        if firsts.shape != (len(self.labels), N_MODALITIES):
+            raise ValueError(f"the imagery distance needs one first sample per reference, {len(self.labels)}; "
+                             f"got shape {firsts.shape}")
+        return firsts
 
     @property
     def references(self) -> dict[str, np.ndarray]:
@@ -322,7 +346,13 @@ class BrickClassifier:
         else:
             batch = self.network.recognize_many(series[None])
             pb, steps, converged = batch.pb[0], int(batch.steps[0]), bool(batch.converged[0])
-        label, distances = nearest_label(pb, self.references)
+        if self.config.distance == "imagery":
+            d = imagery_distances(self.network, pb[None], series[:1], self.reference_pbs, self.reference_first_inputs,
+                                  self.config.series_length)[0]
+            distances = {k: float(v) for k, v in zip(self.labels, d)}
+            label = min(distances, key=distances.get)
+        else:
+            label, distances = nearest_label(pb, self.references)
         return {
             "label": label,
             "pb": [float(v) for v in pb],

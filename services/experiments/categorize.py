@@ -125,7 +125,9 @@ def _mse(a, b) -> float:
 
 
 def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import BrickClassifier, baseline_predictions, classify_by_imagery, classify_nearest, error_rate
+    from agent.categorize import (
+        BrickClassifier, ClassifierConfig, baseline_predictions, classify_by_imagery, classify_nearest, error_rate,
+    )
     from services.experiments import categorize_figures as figs
     from services.tasks.categorization import save_classifier
 
@@ -151,7 +153,9 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     imagery = {k: net.imagine(references[k], 14) for k in labels}
     star = labels.index("heavy-star")
     retrieved = net.retrieve(star, 14)
-    save_classifier(out / "categorize-classifier.safetensors", BrickClassifier(net, references))
+    # The task kind's classifier file uses ours: closed-loop recognition, imagery distance
+    save_classifier(out / "categorize-classifier.safetensors",
+                    BrickClassifier(_closed_loop_twin(net), references, ClassifierConfig(distance="imagery")))
     wrong = [i for i, (p, t) in enumerate(zip(predicted, data["labels"])) if p != t]
     figs.pb_space(out / "categorize-exp1-pb-space.png", "Exp. 1: all eight prototypes trained (Fig. 5.11)",
                   pbs, data["labels"], predicted, references)

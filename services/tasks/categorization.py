@@ -73,6 +73,8 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
 
 def save_classifier(path, classifier) -> None:
     """Write a BrickClassifier (weights, stored PBs, reference PBs, labels, config) to safetensors."""
+    from dataclasses import asdict
+
     from safetensors.numpy import save_file
 
     state = {k: np.ascontiguousarray(v) for k, v in classifier.state_dict().items()}
@@ -80,6 +82,7 @@ def save_classifier(path, classifier) -> None:
         "format": CLASSIFIER_FORMAT,
         "labels": json.dumps(list(classifier.labels)),
         "rnnpb_config": json.dumps(classifier.network.config.to_dict()),
+        "classifier_config": json.dumps(asdict(classifier.config)),
     }
     save_file(state, str(path), metadata=meta)
 
@@ -106,7 +109,8 @@ def load_classifier(path, online: bool = True):
     labels = json.loads(meta["labels"])
     network = RNNPB(config, seed=0)
     references = {k: np.zeros(config.n_pb) for k in labels}
-    classifier = BrickClassifier(network, references, ClassifierConfig(online=online))
+    saved = json.loads(meta.get("classifier_config", "{}"))  # files before the follow-up: thesis rule
+    classifier = BrickClassifier(network, references, ClassifierConfig(**{**saved, "online": online}))
     classifier.load_state_dict(state)
     return classifier
 

@@ -197,3 +197,21 @@ def test_imagery_distance_compares_the_imagined_series(tiny):
         cat.imagery_distances(net, ref_pbs, firsts[:2], ref_pbs, firsts)
     with pytest.raises(ValueError, match="same"):
         cat.classify_by_imagery(net, pbs, firsts, refs, {"a": firsts[0]})
+
+
+def test_classifier_with_the_imagery_distance(tiny):
+    classifier, sequences, labels = tiny
+    imagery = cat.BrickClassifier(classifier.network, classifier.references, cat.ClassifierConfig(distance="imagery"))
+    np.testing.assert_array_equal(imagery.reference_first_inputs, classifier.network.stored_first_inputs)
+    for seq, label in zip(sequences, labels):
+        answer = imagery.classify(seq)
+        pb = np.asarray(answer["pb"])[None]
+        expected = cat.imagery_distances(classifier.network, pb, seq[:1], imagery.reference_pbs,
+                                         imagery.reference_first_inputs)[0]
+        assert answer["label"] == label
+        np.testing.assert_allclose([answer["distances"][k] for k in labels], expected)
+    with pytest.raises(ValueError, match="first sample per reference"):
+        cat.BrickClassifier(classifier.network, classifier.references, cat.ClassifierConfig(distance="imagery"),
+                            reference_first_inputs=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="distance"):
+        cat.ClassifierConfig(distance="cosine")
