@@ -18,7 +18,8 @@ Where the classifier comes from (`make_learner`):
   (`NOISE_FREE_VISION` per shape, `NOISE_FREE_PROPRIO` per weight: without noise a shape's view
   does not depend on the weight, nor the shoulder load on the shape) for `prototype_epochs`
   epochs (default 1500; it does not reach the thesis's 1e-6 in that time, which costs accuracy:
-  23.75 % error on the 80 recorded trials, against 17.5 % for the Exp. 1 classifier). The seed seeds the network.
+  17.5 % error on the 80 recorded trials with the thesis's rule). The seed seeds the network.
+  The Exp. 1 file uses closed-loop recognition and the imagery distance (docs/bricks.md): 2.5 %.
 
 POST /classify (`classify`): `{"series": [[14 vision], [14 proprio]]}` is recognised independently
 (from PB = 0); `{"robot_id": ...}` answers the latest online recognition of that robot's trial.
