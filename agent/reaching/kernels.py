@@ -1,0 +1,160 @@
+"""Compiled (numba) inner loops of the cubic and unified reaching learners (thesis Ch. 4.3).
+
+The same updates as `agent/reaching/cubic.py` and `agent/reaching/unified.py`, one iteration at a
+time inside a compiled loop, so a single run costs a few microseconds per iteration instead of the
+~20 torch dispatches of the batched path. Runs are independent and spread over threads (`prange`).
+
+The random stream is passed in, not drawn here: per run and iteration one uniform number for the
+softmax draw (Eq. 4.5 / 4.13, inverse CDF as `common.sample_softmax`) and the two fresh cells the
+world takes when an episode ends (drawn every iteration, used only then, as
+`sim.reaching.BatchedReachingWorld`). Given the same stream, the kernels reproduce the torch path.
+
+Array layout (R runs): cubic Q (R, cells, cells, actions); unified W (R, cells, cells, states),
+Q (R, actions, states), eta and previous_delta (R, actions). `next_cell` (cells, actions) is -1
+where a move leaves the grid. Everything float64 / int64, updated in place.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, inline="always")
+def _draw(logits, beta, u, cumulative):
+    """Index drawn from softmax(beta * logits) by inverse CDF with uniform u (Eq. 4.5 / 4.13).
+
+    `cumulative` is a scratch buffer of the logits' length (no allocation per iteration).
+    """
+    count = logits.shape[0]
+    largest = logits[0]
+    for k in range(1, count):
+        if logits[k] > largest:
+            largest = logits[k]
+    total = 0.0
+    for k in range(count):
+        total += math.exp(beta * (logits[k] - largest))
+        cumulative[k] = total
+    threshold = u * total
+    index = 0
+    for k in range(count):
+        if cumulative[k] < threshold:
+            index += 1
+    return min(index, count - 1)
+
+
+@njit(cache=True, parallel=True)
+def cubic_steps(Q, hand, obj, uniforms, new_hand, new_obj, next_cell, active,
+                beta, q_rate, punishment, squared_error, successes):
+    """`uniforms.shape[1]` iterations of every active run of cubic-table RL (Fig. 4.3)."""
+    runs, steps = uniforms.shape
+    for r in prange(runs):
+        if not active[r]:
+            continue
+        cumulative = np.empty(Q.shape[3])
+        h, o = hand[r], obj[r]
+        for t in range(steps):
+            row = Q[r, h, o]  # Eq. 4.12: h_k = Q_hand,object,k
+            a = _draw(row, beta, uniforms[r, t], cumulative)  # Eq. 4.13
+            value = row[a]  # Eq. 4.14
+            target = next_cell[h, a]
+            reward = 1.0 if target == o else (-punishment if target < 0 else 0.0)
+            delta = reward - value  # Eq. 4.15
+            Q[r, h, o, a] = value + q_rate * delta  # Eq. 4.16
+            if target == o:
+                squared_error[r] += delta * delta
+                successes[r] += 1.0
+            if target < 0 or target == o:  # episode over: the world re-initialises
+                h, o = new_hand[r, t], new_obj[r, t]
+            else:
+                h = target
+        hand[r], obj[r] = h, o
+
+
+@njit(cache=True, parallel=True)
+def unified_steps(W, Q, eta, previous_delta, hand, obj, uniforms, new_hand, new_obj, next_cell, active,
+                  beta_state, beta_action, w_rate, adaptive, local_rule, xi_up, xi_down, eta_min, eta_max,
+                  punishment, squared_error, successes):
+    """`uniforms.shape[1]` iterations of every active run of the unified architecture (Fig. 4.2)."""
+    runs, steps = uniforms.shape
+    actions, states = Q.shape[1], Q.shape[2]
+    for r in prange(runs):
+        if not active[r]:
+            continue
+        s = np.empty(states)
+        action_input = np.empty(actions)
+        cumulative = np.empty(actions)
+        h, o = hand[r], obj[r]
+        for t in range(steps):
+            w = W[r, h, o]  # Eq. 4.2 with one-hot H, O: h_j = W_j,hand,object
+            largest = w[0]
+            for j in range(1, states):
+                if w[j] > largest:
+                    largest = w[j]
+            total = 0.0
+            for j in range(states):
+                s[j] = math.exp(beta_state * (w[j] - largest))
+                total += s[j]
+            for j in range(states):
+                s[j] /= total  # Eq. 4.3
+            for i in range(actions):
+                acc = 0.0
+                for j in range(states):
+                    acc += Q[r, i, j] * s[j]
+                action_input[i] = acc  # Eq. 4.4
+            a = _draw(action_input, beta_action, uniforms[r, t], cumulative)  # Eq. 4.5
+            value = action_input[a]  # Eq. 4.6
+            target = next_cell[h, a]
+            reward = 1.0 if target == o else (-punishment if target < 0 else 0.0)
+            delta = reward - value  # Eq. 4.7
+            for j in range(states):  # Eq. 4.10, with Q_a. before its update (sum_k Q_ak s_k = v)
+                bracket = 1.0 if local_rule else Q[r, a, j] - value
+                W[r, h, o, j] += w_rate * delta * s[j] * bracket
+            rate = eta[r, a]
+            if adaptive:  # Eq. 4.11: grow while the error keeps its sign, shrink when it flips
+                product = previous_delta[r, a] * delta
+                if product > 0:
+                    rate = min(rate * xi_up, eta_max)
+                elif product < 0:
+                    rate = max(rate * xi_down, eta_min)
+                eta[r, a] = rate
+                previous_delta[r, a] = delta
+            for j in range(states):
+                Q[r, a, j] += rate * delta * s[j]  # Eq. 4.8
+            if target == o:
+                squared_error[r] += delta * delta
+                successes[r] += 1.0
+            if target < 0 or target == o:
+                h, o = new_hand[r, t], new_obj[r, t]
+            else:
+                h = target
+        hand[r], obj[r] = h, o
+
+
+@njit(cache=True, parallel=True)
+def unified_greedy(W, Q, beta_state):
+    """(R, cells, cells): the test-time most probable action of every pair (softmax at beta)."""
+    runs, cells, states = W.shape[0], W.shape[1], W.shape[3]
+    actions = Q.shape[1]
+    policy = np.empty((runs, cells, cells), dtype=np.int64)
+    for r in prange(runs):
+        s = np.empty(states)
+        for h in range(cells):
+            for o in range(cells):
+                w = W[r, h, o]
+                largest = w.max()
+                total = 0.0
+                for j in range(states):
+                    s[j] = math.exp(beta_state * (w[j] - largest))
+                    total += s[j]
+                best, best_value = 0, -np.inf
+                for i in range(actions):
+                    acc = 0.0
+                    for j in range(states):
+                        acc += Q[r, i, j] * s[j]
+                    if acc / total > best_value:
+                        best, best_value = i, acc / total
+                policy[r, h, o] = best
+    return policy
