@@ -241,6 +241,10 @@ def plot_scaling(out: Path) -> Path:
 
 
 def register(groups) -> None:
+    from services.experiments.reaching_fast import register_fast
+
+    register_fast(groups)
+
     @groups.experiment.command("reaching")
     def reaching(
         arch: str = typer.Option("unified", help="unified | cubic | unsupervised"),

@@ -1,0 +1,117 @@
+"""`enact experiment reaching-fast ...`: reaching on the compiled (numba) kernels.
+
+    enact experiment reaching-fast --arch cubic|unified --size N [--runs R] [--threads K]
+        trains R runs (one numpy Generator seeded with --seed; runs spread over K threads) with
+        agent/reaching/fast.py until each reaches 0 % error, same convergence definition and
+        check points as `enact experiment reaching`, and writes
+        <out>/reaching-<arch>-<N>x<N>-numba.json  (iterations per run, error, wall seconds, ...)
+    The torch command stays the one for 1000-run batches and CUDA; this one is for a lone run or a
+    few long ones. Wall time includes everything after the kernels are compiled (compile time,
+    once per machine thanks to numba's cache, is reported separately as compile_seconds).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+
+def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, threads: int = 1,
+                      adaptive: bool = True, punishment: bool = True, local_rule: bool = False,
+                      max_iterations: int | None = None, w_rate: float | None = None, q_rate: float | None = None,
+                      out: Path = Path("results")) -> dict[str, Any]:
+    import numba
+    import numpy as np
+
+    from agent.reaching.cubic import CubicConfig
+    from agent.reaching.fast import FastCubic, FastUnified, train_fast_until_converged
+    from services.experiments.reaching import THESIS, _budget
+    from sim.reaching import GridGeometry, parse_punishment
+
+    if arch not in ("cubic", "unified"):
+        raise ValueError(f"arch must be cubic or unified for the compiled kernels, got {arch!r}")
+    if not 2 <= size <= 8:
+        raise ValueError(f"size must be in 2..8, got {size}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {threads!r}")
+    numba.set_num_threads(threads)
+    geometry = GridGeometry(size, size)
+    next_cell, correct = geometry.next_cell(), geometry.correct_action()
+    penalty = parse_punishment(punishment)
+    rates = {k: v for k, v in (("w_rate", w_rate), ("q_rate", q_rate)) if v is not None}
+
+    def make(count: int, rng):
+        if arch == "cubic":
+            return FastCubic(next_cell, count, CubicConfig(**rates), rng=rng, punishment=penalty)
+        from agent.reaching.unified import UnifiedConfig
+
+        config = UnifiedConfig(adaptive=adaptive, local_rule=local_rule, **rates)
+        return FastUnified(next_cell, count, config, rng=rng, punishment=penalty)
+
+    started = time.perf_counter()  # compile (or load from cache) outside the timed part
+    warm = make(1, np.random.default_rng(0))
+    warm.run(2)
+    warm.greedy()
+    compile_seconds = time.perf_counter() - started
+    cap, check_every = _budget(arch, size)
+    cap = max_iterations or cap
+    check_every = min(check_every, max(1, cap // 10))
+    started = time.perf_counter()
+    learner = make(runs, np.random.default_rng(seed))
+    result = train_fast_until_converged(learner, correct, max_iterations=cap, check_every=check_every)
+    wall = time.perf_counter() - started
+    iterations = result.iterations.numpy()
+    done = iterations[~np.isnan(iterations)]
+    suffix = "".join(s for s, on in (("-no-adaptive", arch == "unified" and not adaptive),
+                                     ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
+    suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
+    record = {
+        "arch": arch, "size": size, "engine": "numba", "weights": learner.weight_count, "runs": runs, "seed": seed,
+        "threads": threads, "converged_runs": int(done.size),
+        "iterations_mean": float(done.mean()) if done.size else None,
+        "iterations_std": float(done.std(ddof=1)) if done.size > 1 else 0.0 if done.size else None,
+        "iterations": [None if math.isnan(v) else int(v) for v in iterations.tolist()],
+        "error_rate": float(result.error_rate.mean()), "error_rates": result.error_rate.tolist(),
+        "max_iterations": cap, "check_every": check_every, "iterations_run": result.total_iterations,
+        "wall_seconds": wall, "wall_seconds_per_run": wall / runs, "compile_seconds": compile_seconds,
+        "microseconds_per_iteration": 1e6 * wall * threads / max(1.0, float(np.nansum(iterations))
+                                                                  + (runs - done.size) * result.total_iterations),
+        "config": learner.config.as_dict(),
+        "thesis": {k: v.get(size) for k, v in THESIS[arch].items()},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"reaching-{arch}-{size}x{size}{suffix}-numba.json").write_text(json.dumps(record, indent=1))
+    return record
+
+
+def register_fast(groups) -> None:
+    import typer
+
+    @groups.experiment.command("reaching-fast")
+    def reaching_fast(
+        arch: str = typer.Option("cubic", help="cubic | unified"),
+        size: int = typer.Option(4, help="world size N (N x N grid), 2..8"),
+        runs: int = typer.Option(1, help="independent runs"),
+        seed: int = typer.Option(0),
+        threads: int = typer.Option(1, help="threads the runs are spread over"),
+        adaptive: bool = typer.Option(True, help="Eq. 4.11 adaptive rate on Q (unified)"),
+        punishment: bool = typer.Option(True, help="-0.1 for leaving the grid"),
+        local_rule: bool = typer.Option(False, "--local-rule", help="unified: Eq. 4.10 without the bracket"),
+        max_iterations: int = typer.Option(None, help="cap per run (default: about 10x the thesis's)"),
+        w_rate: float = typer.Option(None, help="override the Sigma-Pi learning rate (unified)"),
+        q_rate: float = typer.Option(None, help="override the (initial) Q learning rate"),
+        out: Path = typer.Option(Path("results"), help="output folder"),
+    ) -> None:
+        """Train R runs on the compiled kernels (lone-run speed; unified 4x4 and up)."""
+        try:
+            record = run_reaching_fast(arch, size, runs, seed=seed, threads=threads, adaptive=adaptive,
+                                       punishment=punishment, local_rule=local_rule, max_iterations=max_iterations,
+                                       w_rate=w_rate, q_rate=q_rate, out=out)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
+        keys = ("arch", "size", "runs", "converged_runs", "iterations_mean", "iterations_std", "error_rate",
+                "wall_seconds_per_run", "microseconds_per_iteration", "compile_seconds")
+        typer.echo(json.dumps({k: record[k] for k in keys}))
