@@ -18,6 +18,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+# The frames are tiny (160 x 120): OpenCV's thread pool costs more in wake-ups than it saves, and
+# on the agent's hot path that showed as ~150 us per frame. One thread for all of OpenCV.
+cv2.setNumThreads(1)
+
 INPUT_WIDTH, INPUT_HEIGHT = 32, 10
 INPUT_SIZE = INPUT_WIDTH * INPUT_HEIGHT
 # ROI as fractions of the frame (top, bottom, left, right). Chosen from the docking geometry: the
