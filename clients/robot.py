@@ -89,6 +89,17 @@ class RobotLink:
 
     # --- commands --------------------------------------------------------------------------
 
+    def _take(self, payload: bytes) -> wire.MotorCommand | None:
+        """Decode one received command and remember it as the latest; None if malformed (counted)."""
+        try:
+            command = wire.decode_motor(payload, robot=self.robot_id, max_bytes=self.max_bytes)
+        except wire.Rejected:
+            self.rejected_commands += 1
+            return None
+        with self._lock:
+            self._latest = command
+        return command
+
     def wait_command(self, timeout: float | None = None) -> dict[str, Any]:
         """The command answering the current step; TimeoutError if none comes in time."""
         while True:
@@ -96,30 +107,17 @@ class RobotLink:
                 payload = self._commands.get(timeout=self.timeout if timeout is None else timeout)
             except queue.Empty:
                 raise TimeoutError(f"no motor command for step {self.step_index} of episode {self.episode}") from None
-            try:
-                command = wire.decode_motor(payload, robot=self.robot_id, max_bytes=self.max_bytes)
-            except wire.Rejected:
-                self.rejected_commands += 1
-                continue
-            with self._lock:
-                self._latest = command
-            if (command.episode, command.step) == (self.episode, self.step_index):
+            command = self._take(payload)
+            if command is not None and (command.episode, command.step) == (self.episode, self.step_index):
                 return command.body
 
     def latest_command(self) -> dict[str, Any] | None:
         """Real-time use: the newest command received so far (drains the queue)."""
         while True:
             try:
-                payload = self._commands.get_nowait()
+                self._take(self._commands.get_nowait())
             except queue.Empty:
                 break
-            try:
-                command = wire.decode_motor(payload, robot=self.robot_id, max_bytes=self.max_bytes)
-            except wire.Rejected:
-                self.rejected_commands += 1
-                continue
-            with self._lock:
-                self._latest = command
         with self._lock:
             return None if self._latest is None else self._latest.body
 

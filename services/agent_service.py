@@ -97,23 +97,8 @@ class AgentService:
         return written
 
     def call(self, method: str, body: dict[str, Any] | None = None, timeout: float = 30.0) -> Any:
-        """Run an RPC method on the worker thread from in-process code (the CLI's `up`)."""
-        box: dict[str, Any] = {}
-        done = threading.Event()
-
-        def run() -> None:
-            try:
-                box["result"] = self._dispatch(method, body or {})
-            except RpcError as exc:
-                box["error"] = exc
-            done.set()
-
-        self.inbox.put(("call", "", run, None))
-        if not done.wait(timeout):
-            raise RpcError(504, f"agent did not answer {method} within {timeout} s")
-        if "error" in box:
-            raise box["error"]
-        return box["result"]
+        """Run an RPC method on the worker thread from in-process code."""
+        return self.inbox.run_on_worker(lambda: self._dispatch(method, body or {}), timeout, f"agent ({method})")
 
     # --- worker ----------------------------------------------------------------------------
 

@@ -75,6 +75,29 @@ class Inbox:
     def put(self, item: tuple) -> None:
         self._queue.put(item)
 
+    def run_on_worker(self, fn: Callable[[], Any], timeout: float, what: str) -> Any:
+        """Run `fn` on the thread that drains this inbox and return its result or raise its RpcError.
+
+        In-process callers (the CLI, tests) use this so that they never touch a service's state
+        from another thread.
+        """
+        box: dict[str, Any] = {}
+        done = threading.Event()
+
+        def run() -> None:
+            try:
+                box["result"] = fn()
+            except RpcError as exc:
+                box["error"] = exc
+            done.set()
+
+        self._queue.put(("call", "", run, None))
+        if not done.wait(timeout):
+            raise RpcError(504, f"{what} did not answer within {timeout} s")
+        if "error" in box:
+            raise box["error"]
+        return box["result"]
+
     def get(self, timeout: float | None = None) -> tuple | None:
         try:
             return self._queue.get(timeout=timeout)

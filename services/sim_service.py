@@ -111,22 +111,8 @@ class SimService:
         self._token.undeclare()
 
     def call(self, method: str, body: dict[str, Any], timeout: float = 60.0) -> Any:
-        box: dict[str, Any] = {}
-        done = threading.Event()
-
-        def run() -> None:
-            try:
-                box["result"] = self._dispatch(method, body)
-            except RpcError as exc:
-                box["error"] = exc
-            done.set()
-
-        self.inbox.put(("call", "", run, None))
-        if not done.wait(timeout):
-            raise RpcError(504, f"simulator did not answer {method} within {timeout} s")
-        if "error" in box:
-            raise box["error"]
-        return box["result"]
+        """Run an RPC method on the worker thread from in-process code."""
+        return self.inbox.run_on_worker(lambda: self._dispatch(method, body), timeout, f"simulator ({method})")
 
     # --- worker ----------------------------------------------------------------------------
 

@@ -33,3 +33,18 @@ def test_external_robot_learns_through_the_sdk_and_rest_client(stack):
         assert info.value.status == 404
         assert "enact_task_episodes_total" in enact.metrics()
     env.close()
+
+
+def test_real_time_robot_reads_the_latest_command(stack):
+    env = gymnasium.make("enact/Docking-v0", scenario="simple").unwrapped
+    with EnactClient(stack.base_url) as enact, RobotLink("outside-rt", connect=[stack.endpoints["agent"]], mode="peer") as robot:
+        wait_until(lambda: any(r["robot_id"] == "outside-rt" for r in enact.robots()), what="robot alive")
+        enact.create_task("docking", "outside-rt")
+        env.reset(seed=0)
+        assert robot.latest_command() is None
+        robot.send_begin({"camera": env.last_frame})
+        command = wait_until(robot.latest_command, timeout=10, what="a command")
+        assert 0 <= command["action"] < 4
+        robot.session.put(f"enact/v1/robots/outside-rt/motor", b"garbage")  # a bad command is counted, not raised
+        wait_until(lambda: robot.latest_command() is not None and robot.rejected_commands == 1, what="rejection")
+    env.close()
