@@ -157,8 +157,12 @@ class FastUnified(_FastRuns):
 
 
 def train_fast_until_converged(learner: _FastRuns, correct_action, *, max_iterations: int, check_every: int,
-                               stop_when_done: bool = True) -> TrainResult:
-    """Step all runs, checking the test policy every `check_every` iterations (and at the cap)."""
+                               stop_when_done: bool = True, on_check=None) -> TrainResult:
+    """Step all runs, checking the test policy every `check_every` iterations (and at the cap).
+
+    `on_check(t, iterations, error_rates)`, if given, is called after every check with numpy
+    copies (the caller may log progress of long runs; nothing here does I/O).
+    """
     for name, value in (("max_iterations", max_iterations), ("check_every", check_every)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -186,6 +190,8 @@ def train_fast_until_converged(learner: _FastRuns, correct_action, *, max_iterat
         iterations[solved] = t
         final_error[solved] = 0.0
         final_error[np.isnan(iterations)] = errors[np.isnan(iterations)]
+        if on_check is not None:
+            on_check(t, iterations.copy(), final_error.copy())
         if stop_when_done:
             learner.active &= np.isnan(iterations)
             if not learner.active.any():

@@ -5,6 +5,7 @@
         agent/reaching/fast.py until each reaches 0 % error, same convergence definition and
         check points as `enact experiment reaching`, and writes
         <out>/reaching-<arch>-<N>x<N>-numba.json  (iterations per run, error, wall seconds, ...)
+        <out>/reaching-<arch>-<N>x<N>-numba-progress.json  (rewritten at every check: long runs)
     The torch command stays the one for 1000-run batches and CUDA; this one is for a lone run or a
     few long ones. Wall time includes everything after the kernels are compiled (compile time,
     once per machine thanks to numba's cache, is reported separately as compile_seconds).
@@ -59,15 +60,25 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
     cap, check_every = _budget(arch, size)
     cap = max_iterations or cap
     check_every = min(check_every, max(1, cap // 10))
-    started = time.perf_counter()
-    learner = make(runs, np.random.default_rng(seed))
-    result = train_fast_until_converged(learner, correct, max_iterations=cap, check_every=check_every)
-    wall = time.perf_counter() - started
-    iterations = result.iterations.numpy()
-    done = iterations[~np.isnan(iterations)]
     suffix = "".join(s for s, on in (("-no-adaptive", arch == "unified" and not adaptive),
                                      ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
     suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
+    stem = f"reaching-{arch}-{size}x{size}{suffix}-numba"
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+
+    def progress(t, iterations, errors):  # long runs: the state so far, rewritten every check
+        (out / f"{stem}-progress.json").write_text(json.dumps({
+            "iterations_run": t, "wall_seconds": time.perf_counter() - started,
+            "iterations": [None if math.isnan(v) else int(v) for v in iterations.tolist()],
+            "error_rates": errors.tolist()}))
+
+    learner = make(runs, np.random.default_rng(seed))
+    result = train_fast_until_converged(learner, correct, max_iterations=cap, check_every=check_every,
+                                        on_check=progress)
+    wall = time.perf_counter() - started
+    iterations = result.iterations.numpy()
+    done = iterations[~np.isnan(iterations)]
     record = {
         "arch": arch, "size": size, "engine": "numba", "weights": learner.weight_count, "runs": runs, "seed": seed,
         "threads": threads, "converged_runs": int(done.size),
@@ -82,8 +93,7 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
         "config": learner.config.as_dict(),
         "thesis": {k: v.get(size) for k, v in THESIS[arch].items()},
     }
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"reaching-{arch}-{size}x{size}{suffix}-numba.json").write_text(json.dumps(record, indent=1))
+    (out / f"{stem}.json").write_text(json.dumps(record, indent=1))
     return record
 
 
