@@ -44,6 +44,11 @@ class DockingConfig:
       one landmark view only wins for similar views and fresh units can capture the others. A small
       positive Q start is needed for the non-local rule: with Q = 0 its bracket (Q_ij - sum_k
       Q_ik s_k) is zero and W could not move before Q has learned anything.
+    * `normalize_input` (not in the thesis, off by default): the input I is scaled to length 1
+      before Eq. 3.1, as the W rows are (Sec. 3.3.1), so h_j = W_j . I is the cosine between a
+      unit's field and the view. Raw, the far landmark (~6 faint pixels) gives |I| << 1, h is tiny
+      for every unit and beta_s = 100 cannot make the softmax winner-take-all there; with |I| = 1
+      the competition is equally sharp at every distance. An all-zero input stays zero.
     """
 
     n_inputs: int = 320  # 32 x 10 pixel image (Sec. 3.2)
@@ -58,6 +63,7 @@ class DockingConfig:
     rule: Literal["nonlocal", "local"] = "nonlocal"  # Eq. 3.16 or Eq. 3.8 without the bracket
     w_init_spread: float = 1.0
     q_init_scale: float = 0.01
+    normalize_input: bool = False  # deviation: I scaled to length 1, so h_j = cos(W_j, I)
 
     def __post_init__(self) -> None:
         for name in ("n_inputs", "n_features", "n_actions"):
@@ -268,6 +274,10 @@ class DockingAgent:
             raise ValueError(f"observation shape {I.shape}, expected ({self.config.n_inputs},)")
         if not np.isfinite(I).all():
             raise ValueError("observation contains NaN or inf")
+        if self.config.normalize_input:
+            norm = float(np.linalg.norm(I))
+            if norm > 0.0:
+                I = I / norm  # h_j = cos(W_j, I): W rows have length 1 as well
         return I
 
     def _draw(self, s: np.ndarray) -> int:

@@ -47,6 +47,7 @@ class DockingRun:
     lr_w: float | None = None
     beta_a_train: float | None = None  # None: the thesis's 2
     w_init_spread: float | None = None  # None: DockingConfig's default
+    normalize_input: bool | None = None  # None: DockingConfig's default
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
 
@@ -143,7 +144,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     overrides = {
         key: value
         for key, value in (("lr_q", run.lr_q), ("lr_w", run.lr_w), ("beta_a_train", run.beta_a_train),
-                             ("w_init_spread", run.w_init_spread))
+                             ("w_init_spread", run.w_init_spread),
+                             ("normalize_input", run.normalize_input))
         if value is not None
     }
     config = DockingConfig(
@@ -352,6 +354,9 @@ def register(groups) -> None:
         lr_w: float = typer.Option(None, help="override DockingConfig.lr_w"),
         beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
         w_init_spread: float = typer.Option(None, help="W starts U(1 - spread, 1), row-normalised"),
+        normalize_input: bool = typer.Option(
+            None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
+        ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -361,7 +366,7 @@ def register(groups) -> None:
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
-                w_init_spread=w_init_spread, out=out,
+                w_init_spread=w_init_spread, normalize_input=normalize_input, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

@@ -281,3 +281,27 @@ def test_learns_a_tiny_synthetic_task(rule):
         action = agent.begin_episode(noisy(k))
         agent.step(float(action == k), noisy(k), True, False)
     assert test_accuracy() == 1.0
+
+
+def test_normalize_input_makes_h_a_cosine_and_updates_use_the_unit_input():
+    config = DockingConfig(n_inputs=10, n_features=3, beta_s=2.0, lr_q=0.3, lr_w=0.2, normalize_input=True)
+    agent = DockingAgent(config, seed=3)
+    rng = np.random.default_rng(9)
+    I0, I1 = rng.uniform(0, 1, 10) * 0.05, rng.uniform(0, 1, 10) * 3.0  # faint and bright views
+    unit0 = I0 / np.linalg.norm(I0)
+    a0 = agent.begin_episode(I0)
+    W, Q = agent.W.copy(), agent.Q.copy()
+    # scaling the view does not change the greedy choice: h = cos(W_j, I)
+    assert agent.greedy_action(I0) == agent.greedy_action(I0 * 40.0)
+    agent.step(1.0, I1, True, False)
+    s0 = features(W, unit0, 2.0)
+    delta = 1.0 - value(Q, s0, a0)
+    np.testing.assert_allclose(agent.Q, Q + 0.3 * delta_Q(delta, s0, a0, 4))
+    np.testing.assert_allclose(agent.W, rectify_normalize(W + 0.2 * delta_W_nonlocal(delta, s0, unit0, Q, a0)))
+    # the raw-input agent sees a different (unnormalised) h, so its update differs
+    raw = DockingAgent(DockingConfig(n_inputs=10, n_features=3, beta_s=2.0, lr_q=0.3, lr_w=0.2), seed=3)
+    raw.begin_episode(I0)
+    raw.step(1.0, I1, True, False)
+    assert not np.allclose(raw.W, agent.W)
+    # an all-black view stays zero instead of dividing by zero
+    assert agent.begin_episode(np.zeros(10)) in range(4)

@@ -21,7 +21,7 @@ def make_app() -> typer.Typer:
 
 def test_short_simple_run_writes_json_and_figures(tmp_path):
     args = ["experiment", "docking", "--scenario", "simple", "--seed", "3", "--train-trials", "4",
-            "--test-trials", "3", "--probe-trials", "2", "--out", str(tmp_path)]
+            "--test-trials", "3", "--probe-trials", "2", "--normalize-input", "--out", str(tmp_path)]
     result = CliRunner().invoke(make_app(), args)
     assert result.exit_code == 0, result.output + repr(result.exception)
     data = json.loads((tmp_path / "docking-simple.json").read_text())
@@ -32,6 +32,7 @@ def test_short_simple_run_writes_json_and_figures(tmp_path):
     assert 1 <= data["train_trials"] <= 4
     assert 0.0 <= data["test_success_rate"] <= 1.0
     assert data["config"]["n_features"] == 4 and data["config"]["beta_s"] == 100.0
+    assert data["config"]["normalize_input"] is True  # the CLI flag reaches DockingConfig
     assert data["steps"] > 0 and data["agent_us_per_step"] > 0
     for name in ("receptive-fields", "trajectories", "learning"):
         png = tmp_path / f"docking-simple-{name}.png"
