@@ -49,6 +49,8 @@ class DockingConfig:
       unit's field and the view. Raw, the far landmark (~6 faint pixels) gives |I| << 1, h is tiny
       for every unit and beta_s = 100 cannot make the softmax winner-take-all there; with |I| = 1
       the competition is equally sharp at every distance. An all-zero input stays zero.
+      Measured (docs/results.md): it lifts the simple scenario at beta_a_train = 10 (99.5 %) but
+      not at the thesis's beta_a_train = 2, nor the complex scenario, so it stays off by default.
     """
 
     n_inputs: int = 320  # 32 x 10 pixel image (Sec. 3.2)
