@@ -17,7 +17,7 @@ in `streams`; the robot side of the kind is then unused.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -50,6 +50,17 @@ class StreamSpec:
         if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
             return "non_finite", f"{self.name}: contains NaN or inf"
         return None
+
+
+def known_params(params: Mapping[str, Any], allowed: Iterable[str], kind: str) -> dict[str, Any]:
+    """A copy of `params`; ValueError unless it is an object whose keys are all in `allowed`."""
+    if not isinstance(params, Mapping):
+        raise ValueError("params must be an object")
+    allowed = sorted(allowed)
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown {kind} params {unknown}; allowed: {allowed}")
+    return dict(params)
 
 
 class NotLanded(Exception):

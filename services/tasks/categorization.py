@@ -33,7 +33,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from services.tasks.base import StreamSpec, TaskKind
+from services.tasks.base import StreamSpec, TaskKind, known_params
 
 _ALLOWED = ("brick", "model", "online", "prototype_epochs")
 DEFAULT_PROTOTYPE_EPOCHS = 1500
@@ -47,12 +47,7 @@ def _labels() -> tuple[str, ...]:
 
 
 def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
-    if not isinstance(params, Mapping):
-        raise ValueError("params must be an object")
-    unknown = sorted(set(params) - set(_ALLOWED))
-    if unknown:
-        raise ValueError(f"unknown categorization params {unknown}; allowed: {list(_ALLOWED)}")
-    out = dict(params)
+    out = known_params(params, _ALLOWED, "categorization")
     brick = out.get("brick")
     if brick in (None, "random"):
         out["brick"] = None

@@ -18,20 +18,14 @@ from typing import Any, Mapping
 import gymnasium
 import numpy as np
 
-from services.tasks.base import StreamSpec, TaskKind
+from services.tasks.base import StreamSpec, TaskKind, known_params
 
 _SCENARIOS = ("simple", "complex")
 _LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test")
 
 
 def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
-    if not isinstance(params, Mapping):
-        raise ValueError("params must be an object")
-    allowed = {"scenario", "turn_actions", "curriculum_trials", *_LEARNER_KEYS}
-    unknown = sorted(set(params) - allowed)
-    if unknown:
-        raise ValueError(f"unknown docking params {unknown}; allowed: {sorted(allowed)}")
-    out = dict(params)
+    out = known_params(params, ("scenario", "turn_actions", "curriculum_trials", *_LEARNER_KEYS), "docking")
     out.setdefault("scenario", "simple")
     out.setdefault("turn_actions", False)
     if out["scenario"] not in _SCENARIOS:

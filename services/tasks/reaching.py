@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from services.tasks.base import StreamSpec, TaskKind
+from services.tasks.base import StreamSpec, TaskKind, known_params
 
 MAX_SIZE = 8
 MAX_ACTIONS = (2 * MAX_SIZE - 1) ** 2
@@ -30,12 +30,7 @@ def _is_int(value: Any) -> bool:
 
 
 def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
-    if not isinstance(params, Mapping):
-        raise ValueError("params must be an object")
-    unknown = sorted(set(params) - set(_ALLOWED))
-    if unknown:
-        raise ValueError(f"unknown reaching params {unknown}; allowed: {sorted(_ALLOWED)}")
-    out = dict(params)
+    out = known_params(params, _ALLOWED, "reaching")
     out.setdefault("size", 3)
     out.setdefault("punishment", 0.1)
     out.setdefault("arch", "unified")
