@@ -131,6 +131,51 @@ def bench_runtime(
     run_runtime_bench(rounds=rounds, seconds=seconds, robot_counts=counts, out=out)
 
 
+
+@bench_app.command("soak")
+def bench_soak(
+    minutes: Annotated[float, typer.Option(help="How long the stack runs")] = 30.0,
+    kind: Annotated[str, typer.Option(help="Task kind the robots run")] = "reaching",
+    params: Annotated[str, typer.Option(help="Task params as JSON")] = "{}",
+    robots: Annotated[int, typer.Option(help="Simulated robots, one task each")] = 4,
+    sample_seconds: Annotated[float, typer.Option(help="Seconds between memory samples")] = 5.0,
+    autosave_seconds: Annotated[float, typer.Option(help="ENACT_AUTOSAVE_SECONDS of the agent")] = 10.0,
+    keep_autosaves: Annotated[int, typer.Option(help="ENACT_KEEP_AUTOSAVES of the agent")] = 3,
+    junk_hz: Annotated[float, typer.Option(help="Malformed messages per second (0: none)")] = 50.0,
+    out: Annotated[Path, typer.Option(help="Where the JSON goes")] = Path("results/bench-soak.json"),
+) -> None:
+    """The deployed stack (three processes) for a long run: memory growth, checkpoints, bad input."""
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from services.bench_soak import run_soak
+
+    try:
+        task_params = json.loads(params)
+    except ValueError as exc:
+        raise typer.BadParameter(f"--params must be JSON: {exc}") from None
+    if not isinstance(task_params, dict):
+        raise typer.BadParameter("--params must be a JSON object")
+    result = run_soak(minutes=minutes, kind=kind, params=task_params, robots=robots, sample_seconds=sample_seconds,
+                      autosave_seconds=autosave_seconds, keep_autosaves=keep_autosaves, junk_hz=junk_hz, out=out)
+    table = Table(title=f"enact bench soak: {kind} x {robots}, {minutes:g} min ({result['machine']})")
+    for column in ("process", "RSS start MiB", "RSS end MiB", "max MiB", "MiB / 100k steps", "MiB / hour"):
+        table.add_column(column, justify="right")
+    for name, m in result["memory"].items():
+        table.add_row(name, f"{m['rss_mib_start']:.1f}", f"{m['rss_mib_end']:.1f}", f"{m['rss_mib_max']:.1f}",
+                      f"{m['growth_mib_per_100k_steps']:+.2f}", f"{m['growth_mib_per_hour']:+.2f}")
+    console = Console()
+    console.print(table)
+    finals = result["final_checkpoints"]
+    console.print(f"steps {result['steps']:,} ({result['steps_per_s']:,.0f}/s), episodes {result['episodes']:,}; "
+                  f"checkpoint files at most {result['checkpoint_files_max']} "
+                  f"({result['checkpoint_mib_max']:.2f} MiB); junk sent {result['junk_sent']:,}, "
+                  f"dropped {result['dropped']}; shutdown checkpoints load and cover the run: "
+                  f"{all(f and f['covers_run'] for f in finals.values())}; exit codes {result['exit_codes']}")
+    console.print(f"JSON: {out}")
+
 def main() -> None:  # pragma: no cover
     app()
 

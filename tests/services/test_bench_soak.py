@@ -1,0 +1,43 @@
+"""The soak bench on a short run: three real processes, junk on the wire, autosaves pruned."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from services import protocol as wire
+from services.bench_soak import growth_per, rss_kib, run_soak
+
+
+def test_growth_per_is_the_least_squares_slope():
+    assert growth_per([0, 1, 2, 3], [5, 7, 9, 11]) == pytest.approx(2.0)
+    assert growth_per([1, 1, 1], [3, 4, 5]) == 0.0
+    assert growth_per([2], [3]) == 0.0
+
+
+def test_rss_of_this_process_is_plausible():
+    import os
+
+    assert 10_000 < rss_kib(os.getpid()) < 20_000_000
+
+
+def test_short_soak_counts_junk_bounds_autosaves_and_checkpoints_the_whole_run(tmp_path):
+    out = tmp_path / "soak.json"
+    result = run_soak(minutes=0.2, kind="reaching", params={"size": 2}, robots=1, sample_seconds=1.0,
+                      autosave_seconds=1.0, keep_autosaves=2, junk_hz=40.0, out=out, workdir=tmp_path / "work")
+    assert json.loads(out.read_text())["steps"] == result["steps"]
+    assert result["exit_codes"] == {"api": 0, "agent": 0, "sim": 0}
+    assert result["steps"] > 100 and result["steps_per_s"] > 0
+    assert len(result["samples"]) >= 5
+    # one task: at most keep_autosaves (+1 between a save and its prune) autosaves at any sample
+    assert 1 <= result["checkpoint_files_max"] <= 3
+    # the junk hit the task's robot and ghosts; what hit the robot is counted, nothing else happened
+    assert result["junk_sent"] > 100
+    assert sum(result["dropped"].values()) > 0
+    assert sum(result["dropped"].values()) <= result["junk_sent"]
+    assert set(result["dropped"]) <= set(wire.REASONS) - {"unknown_robot"}
+    (final,) = result["final_checkpoints"].values()
+    assert final is not None and final["covers_run"] and final["arrays"] > 0
+    for name in ("sim", "agent", "api"):
+        assert result["memory"][name]["rss_mib_end"] > 10
