@@ -199,20 +199,52 @@ class DockingEnv(gym.Env):
             self.difficulty = self._check_difficulty(options.pop("difficulty"))
         if options:
             raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty' is known")
-        depth = self.start_depth()
-        far_half_width = self._start_half_width(START_NEAR + depth)
-        for _ in range(1000):  # rejection sampling: uniform over the trapezoid's area
-            distance = START_NEAR + depth * self.np_random.random()
-            y = far_half_width * (2.0 * self.np_random.random() - 1.0)
-            if abs(y) > self._start_half_width(distance):
-                continue
-            self._set_pose(-distance, y, 0.0)
-            if self.landmark_in_roi(whole=True):
-                break
-        else:  # cannot happen with the geometry above; kept so a bad edit fails loudly
-            raise RuntimeError("no start pose with the landmark in view")
+        self._sample_pose(self.np_random, START_NEAR, self.start_depth(), 0.0)
         self._steps = 0
         return self._observe(), self._info()
+
+    def _sample_pose(self, rng: np.random.Generator, near: float, depth: float, yaw_std: float) -> None:
+        """Set a pose uniform over the trapezoid's area (distance near..near + depth, the start
+        region's half-width), yaw ~ N(0, yaw_std), with the whole landmark in the ROI."""
+        far_half_width = self._start_half_width(near + depth)
+        for _ in range(1000):  # rejection sampling
+            distance = near + depth * rng.random()
+            y = far_half_width * (2.0 * rng.random() - 1.0)
+            if abs(y) > max(self._start_half_width(distance), DOCK_HALF_WIDTH):
+                continue
+            yaw = yaw_std * rng.standard_normal() if yaw_std > 0 else 0.0
+            self._set_pose(-distance, y, yaw)
+            if self.landmark_in_roi(whole=True):
+                return
+        raise RuntimeError("no pose with the landmark in view")  # a bad edit of the geometry
+
+    def sample_views(self, n: int, seed: int, yaw_std: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+        """n network inputs (n, 320) rendered at random poses and those poses (n, 3).
+
+        Poses are uniform over the current start trapezoid extended to the docking region's near
+        edge (so dock views are included), heading ~ N(0, yaw_std) as the walk's yaw drifts.
+        Used to initialise the feature units from real views (an option beyond the thesis). Its
+        own generator: the env's start-pose sequence and the robot's pose are left as they were.
+        """
+        if int(n) < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        if not (math.isfinite(yaw_std) and yaw_std >= 0):
+            raise ValueError(f"yaw_std must be finite and >= 0, got {yaw_std!r}")
+        rng = np.random.default_rng(seed)
+        saved_pose, saved_frame = self._pose, self.last_frame
+        near, depth = DOCK_NEAR, START_NEAR - DOCK_NEAR + self.start_depth()
+        views, poses = np.zeros((int(n), INPUT_SIZE), np.float32), np.zeros((int(n), 3))
+        try:
+            for k in range(int(n)):
+                self._sample_pose(rng, near, depth, float(yaw_std))
+                views[k], poses[k] = self._observe(), self._pose
+        finally:
+            self.last_frame = saved_frame
+            if saved_pose is not None:
+                self._set_pose(*saved_pose)
+            else:
+                self._pose = None
+        return views, poses
 
     def step(self, action):
         if self._pose is None:

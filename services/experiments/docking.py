@@ -28,6 +28,7 @@ import typer
 ACTION_LABELS = ("F", "B", "L", "R", "TL", "TR")  # sim.docking's action order
 PROBE_SEED_BASE = 1_000_000  # probe and test episodes are seeded apart from training
 TEST_SEED_BASE = 2_000_000
+VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
 
 
 @dataclass
@@ -48,6 +49,7 @@ class DockingRun:
     beta_a_train: float | None = None  # None: the thesis's 2
     w_init_spread: float | None = None  # None: DockingConfig's default
     normalize_input: bool | None = None  # None: DockingConfig's default
+    w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
 
@@ -62,6 +64,8 @@ class DockingRun:
             self.test_trials = 200 if self.scenario == "simple" else 725
         if self.train_trials < 0 or self.test_trials < 1 or self.probe_trials < 1:
             raise ValueError("train_trials must be >= 0, test_trials and probe_trials >= 1")
+        if self.w_init_views < 0:
+            raise ValueError(f"w_init_views must be >= 0, got {self.w_init_views}")
         if not 0.0 < self.curriculum_fraction <= 1.0:
             raise ValueError(f"curriculum_fraction must lie in (0, 1], got {self.curriculum_fraction}")
         self.out = Path(self.out)
@@ -156,6 +160,9 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         **overrides,
     )
     agent = DockingAgent(config, seed=run.seed)
+    if run.w_init_views:  # views over the full start region (d = 1 for complex), own seed
+        views, _ = train_env.sample_views(run.w_init_views, seed=VIEW_SEED_BASE + run.seed)
+        agent.init_features_from_views(views)
     curriculum = run.scenario == "complex"
     test_difficulty = 1.0 if curriculum else None
     timer = _Timer()
@@ -357,6 +364,9 @@ def register(groups) -> None:
         normalize_input: bool = typer.Option(
             None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
         ),
+        w_init_views: int = typer.Option(
+            0, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
+        ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -366,7 +376,8 @@ def register(groups) -> None:
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
-                w_init_spread=w_init_spread, normalize_input=normalize_input, out=out,
+                w_init_spread=w_init_spread, normalize_input=normalize_input,
+                w_init_views=w_init_views, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
