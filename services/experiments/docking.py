@@ -25,7 +25,6 @@ from typing import Any
 
 import typer
 
-ACTION_LABELS = ("F", "B", "L", "R", "TL", "TR")  # sim.docking's action order
 PROBE_SEED_BASE = 1_000_000  # probe and test episodes are seeded apart from training
 TEST_SEED_BASE = 2_000_000
 VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
@@ -44,6 +43,10 @@ class DockingRun:
     probe_trials: int = 40  # simple scenario: size of the fixed probe set
     stop_when_perfect: bool = True
     curriculum_fraction: float = 0.5
+    curriculum: str = "linear"  # complex: "linear" (thesis-like) or "gated" (success-gated)
+    gate_success: float = 0.7  # gated: share of the last gate_window trials that must succeed
+    gate_window: int = 20
+    gate_step: float = 0.1
     lr_q: float | None = None  # None: DockingConfig's default
     lr_w: float | None = None
     beta_a_train: float | None = None  # None: the thesis's 2
@@ -64,6 +67,8 @@ class DockingRun:
             self.test_trials = 200 if self.scenario == "simple" else 725
         if self.train_trials < 0 or self.test_trials < 1 or self.probe_trials < 1:
             raise ValueError("train_trials must be >= 0, test_trials and probe_trials >= 1")
+        if self.curriculum not in ("linear", "gated"):
+            raise ValueError(f"curriculum must be 'linear' or 'gated', got {self.curriculum!r}")
         if self.w_init_views < 0:
             raise ValueError(f"w_init_views must be >= 0, got {self.w_init_views}")
         if not 0.0 < self.curriculum_fraction <= 1.0:
@@ -140,6 +145,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
 
     import sim  # noqa: F401  (registers enact/Docking-v0)
     from agent.docking import DockingAgent, DockingConfig
+    from services.experiments.docking_plots import plot_learning, plot_receptive_fields, plot_trajectories
+    from services.tasks.docking import GatedCurriculum
 
     start = time.perf_counter()
     make = dict(scenario=run.scenario, turn_actions=run.turn_actions)
@@ -171,10 +178,20 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     probes: list[dict[str, Any]] = []
     rewards = 0
     rewards_until_perfect = None
+    gate = None
+    if curriculum and run.curriculum == "gated":  # linear floor: full size by the same trial
+        gate = GatedCurriculum(run.gate_success, run.gate_window, run.gate_step,
+                               int(run.curriculum_fraction * run.train_trials))
     train_env.reset(seed=run.seed)  # seeds the training start poses; later resets continue
     for trial in range(run.train_trials):
-        difficulty = min(1.0, trial / (run.curriculum_fraction * run.train_trials)) if curriculum else None
+        difficulty = None
+        if gate is not None:
+            difficulty = gate.difficulty
+        elif curriculum:
+            difficulty = min(1.0, trial / (run.curriculum_fraction * run.train_trials))
         episode = run_episode(train_env, agent, timer, difficulty=difficulty)
+        if gate is not None:
+            gate.record(episode["success"])
         rewards += int(episode["reward"] > 0)
         train_log.append(
             {"success": episode["success"], "steps": episode["steps"], "difficulty": difficulty}
@@ -238,113 +255,6 @@ def _blocks(values: list[bool], size: int) -> list[float]:
     return [sum(values[i : i + size]) / len(values[i : i + size]) for i in range(0, len(values), size)]
 
 
-def plot_receptive_fields(agent, path: str, title: str) -> None:
-    """Action units (Q W: what input drives each action) on top, feature units (W) below."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from sim.preprocess import INPUT_HEIGHT, INPUT_WIDTH
-
-    shape = (INPUT_HEIGHT, INPUT_WIDTH)  # docking_input flattens the 32 x 10 image row by row
-    W, Q = agent.W, agent.Q
-    n_features, n_actions = W.shape[0], Q.shape[0]
-    columns = max(n_actions, min(n_features, 6))
-    feature_rows = int(np.ceil(n_features / columns))
-    fig, axes = plt.subplots(
-        1 + feature_rows, columns, figsize=(1.9 * columns, 0.9 * (1 + feature_rows) + 0.6), squeeze=False
-    )
-    for ax in axes.flat:
-        ax.axis("off")
-    action_fields = Q @ W
-    for i in range(n_actions):
-        ax = axes[0, i]
-        ax.imshow(action_fields[i].reshape(shape), cmap="gray_r")
-        ax.set_title(f"action {ACTION_LABELS[i]}", fontsize=8)
-    strongest = {int(np.argmax(Q[i])): ACTION_LABELS[i] for i in range(n_actions)}
-    for j in range(n_features):
-        ax = axes[1 + j // columns, j % columns]
-        ax.imshow(W[j].reshape(shape), cmap="gray_r")
-        label = f"feature {j}" + (f" (->{strongest[j]})" if j in strongest else "")
-        ax.set_title(label, fontsize=7, color="red" if j in strongest else "black")
-    fig.suptitle(f"{title}: receptive fields (strong weights dark)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def plot_trajectories(episodes: list[dict[str, Any]], geometry: dict, path: str, title: str) -> None:
-    """Test trajectories (x, y): greens succeeded, reds failed; docking and start regions.
-
-    `geometry` is DockingEnv.geometry(): (x, y) corner lists under "docking_region",
-    "start_region" and "landmark" (the two signs).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    for name, style in (("start_region", dict(fill=False, ls="--", ec="gray")),
-                        ("docking_region", dict(fc="gold", ec="orange", alpha=0.8))):
-        if name in geometry:
-            corners = [tuple(corner[:2]) for corner in geometry[name]]
-            ax.add_patch(plt.Polygon(corners, closed=True, label=name.replace("_", " "), **style))
-    greens = plt.cm.Greens(np.linspace(0.45, 0.95, max(len(episodes), 1)))
-    reds = plt.cm.Reds(np.linspace(0.45, 0.95, max(len(episodes), 1)))
-    for k, episode in enumerate(episodes):
-        xy = np.array(episode["poses"])[:, :2]
-        color = greens[k] if episode["success"] else reds[k]
-        ax.plot(xy[:, 0], xy[:, 1], "-", color=color, lw=1)
-        ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=3)
-    if "landmark" in geometry:
-        signs = np.array(geometry["landmark"])[:, :2]
-        ax.plot(signs[:, 0], signs[:, 1], "^", color="red", ms=8, label="landmark signs")
-    n_ok = sum(e["success"] for e in episodes)
-    ax.set_title(f"{title}: {n_ok}/{len(episodes)} test trajectories succeeded", fontsize=9)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def plot_learning(
-    train_log: list[dict[str, Any]], probes: list[dict[str, Any]], probe_trials: int, path: str, title: str
-) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    success = np.array([e["success"] for e in train_log], dtype=float)
-    if success.size:
-        window = max(1, min(50, success.size // 5))
-        smooth = np.convolve(success, np.ones(window) / window, mode="valid")
-        ax.plot(np.arange(window, success.size + 1), smooth, label=f"training success ({window}-trial mean)")
-    difficulty = [e["difficulty"] for e in train_log]
-    if any(d is not None for d in difficulty):
-        ax.plot(np.arange(1, len(difficulty) + 1), difficulty, "--", color="gray", label="curriculum difficulty")
-    if probes:
-        ax.plot([p["trial"] for p in probes], [p["passed_before_failure"] / probe_trials for p in probes],
-                "o-", ms=3, label="probe: share passed before the first failure")
-    ax.set_xlabel("training trial")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def register(groups) -> None:
     @groups.experiment.command("docking")
     def docking(
@@ -364,6 +274,12 @@ def register(groups) -> None:
         normalize_input: bool = typer.Option(
             None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
         ),
+        curriculum: str = typer.Option(
+            "linear", help="complex: linear (thesis-like) or gated (grow when recent training success is high)"
+        ),
+        gate_success: float = typer.Option(0.7, help="gated: success share needed to grow the region"),
+        gate_window: int = typer.Option(20, help="gated: trials judged at each size"),
+        gate_step: float = typer.Option(0.1, help="gated: difficulty added at each gate"),
         w_init_views: int = typer.Option(
             0, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
         ),
@@ -377,7 +293,8 @@ def register(groups) -> None:
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
-                w_init_views=w_init_views, out=out,
+                w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
+                gate_window=gate_window, gate_step=gate_step, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

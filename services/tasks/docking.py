@@ -59,6 +59,39 @@ def make_learner(params: Mapping[str, Any], seed: int):
     return DockingAgent(config, seed=seed)
 
 
+class GatedCurriculum:
+    """Success-gated "learning from easy missions" (beyond the thesis's fixed schedule).
+
+    The start region's difficulty starts at 0 and grows by `step` once the last `window` training
+    trials at the current difficulty succeeded at least `threshold` of the time, so the region
+    only grows when the network can already dock from where it is. `floor_trials` > 0 adds the
+    linear schedule as a floor (difficulty >= trial / floor_trials), so it reaches 1 in time even
+    if the gate stalls.
+    """
+
+    def __init__(self, threshold: float = 0.7, window: int = 20, step: float = 0.1, floor_trials: int = 0):
+        if not 0.0 < threshold <= 1.0 or int(window) < 1 or not 0.0 < step <= 1.0 or int(floor_trials) < 0:
+            raise ValueError("gated curriculum needs threshold in (0, 1], window >= 1, step in (0, 1], "
+                             f"floor_trials >= 0; got {threshold}, {window}, {step}, {floor_trials}")
+        self.threshold, self.window, self.step = float(threshold), int(window), float(step)
+        self.floor_trials = int(floor_trials)
+        self.gated, self.trials = 0.0, 0
+        self._recent: list[bool] = []
+
+    @property
+    def difficulty(self) -> float:
+        floor = min(1.0, self.trials / self.floor_trials) if self.floor_trials else 0.0
+        return max(self.gated, floor)
+
+    def record(self, success: bool) -> None:
+        """One finished training trial at the current difficulty."""
+        self.trials += 1
+        self._recent = (self._recent + [bool(success)])[-self.window :]
+        if len(self._recent) == self.window and sum(self._recent) >= self.threshold * self.window:
+            self.gated = min(1.0, self.gated + self.step)
+            self._recent = []  # the next gate is judged at the new size only
+
+
 class Curriculum(gymnasium.Wrapper):
     """Learning from easy missions (Sec. 3.2): the start region grows linearly over the episodes."""
 

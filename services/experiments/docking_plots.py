@@ -1,0 +1,115 @@
+"""Figures of `enact experiment docking`: receptive fields (thesis Fig. 3.4 / 3.5), test trajectories
+(Fig. 3.6) and the learning curve. Matplotlib is imported inside each function (Agg backend)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+ACTION_LABELS = ("F", "B", "L", "R", "TL", "TR")  # sim.docking's action order
+
+
+def plot_receptive_fields(agent, path: str, title: str) -> None:
+    """Action units (Q W: what input drives each action) on top, feature units (W) below."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from sim.preprocess import INPUT_HEIGHT, INPUT_WIDTH
+
+    shape = (INPUT_HEIGHT, INPUT_WIDTH)  # docking_input flattens the 32 x 10 image row by row
+    W, Q = agent.W, agent.Q
+    n_features, n_actions = W.shape[0], Q.shape[0]
+    columns = max(n_actions, min(n_features, 6))
+    feature_rows = int(np.ceil(n_features / columns))
+    fig, axes = plt.subplots(
+        1 + feature_rows, columns, figsize=(1.9 * columns, 0.9 * (1 + feature_rows) + 0.6), squeeze=False
+    )
+    for ax in axes.flat:
+        ax.axis("off")
+    action_fields = Q @ W
+    for i in range(n_actions):
+        ax = axes[0, i]
+        ax.imshow(action_fields[i].reshape(shape), cmap="gray_r")
+        ax.set_title(f"action {ACTION_LABELS[i]}", fontsize=8)
+    strongest = {int(np.argmax(Q[i])): ACTION_LABELS[i] for i in range(n_actions)}
+    for j in range(n_features):
+        ax = axes[1 + j // columns, j % columns]
+        ax.imshow(W[j].reshape(shape), cmap="gray_r")
+        label = f"feature {j}" + (f" (->{strongest[j]})" if j in strongest else "")
+        ax.set_title(label, fontsize=7, color="red" if j in strongest else "black")
+    fig.suptitle(f"{title}: receptive fields (strong weights dark)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_trajectories(episodes: list[dict[str, Any]], geometry: dict, path: str, title: str) -> None:
+    """Test trajectories (x, y): greens succeeded, reds failed; docking and start regions.
+
+    `geometry` is DockingEnv.geometry(): (x, y) corner lists under "docking_region",
+    "start_region" and "landmark" (the two signs).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for name, style in (("start_region", dict(fill=False, ls="--", ec="gray")),
+                        ("docking_region", dict(fc="gold", ec="orange", alpha=0.8))):
+        if name in geometry:
+            corners = [tuple(corner[:2]) for corner in geometry[name]]
+            ax.add_patch(plt.Polygon(corners, closed=True, label=name.replace("_", " "), **style))
+    greens = plt.cm.Greens(np.linspace(0.45, 0.95, max(len(episodes), 1)))
+    reds = plt.cm.Reds(np.linspace(0.45, 0.95, max(len(episodes), 1)))
+    for k, episode in enumerate(episodes):
+        xy = np.array(episode["poses"])[:, :2]
+        color = greens[k] if episode["success"] else reds[k]
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=color, lw=1)
+        ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=3)
+    if "landmark" in geometry:
+        signs = np.array(geometry["landmark"])[:, :2]
+        ax.plot(signs[:, 0], signs[:, 1], "^", color="red", ms=8, label="landmark signs")
+    n_ok = sum(e["success"] for e in episodes)
+    ax.set_title(f"{title}: {n_ok}/{len(episodes)} test trajectories succeeded", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_learning(
+    train_log: list[dict[str, Any]], probes: list[dict[str, Any]], probe_trials: int, path: str, title: str
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    success = np.array([e["success"] for e in train_log], dtype=float)
+    if success.size:
+        window = max(1, min(50, success.size // 5))
+        smooth = np.convolve(success, np.ones(window) / window, mode="valid")
+        ax.plot(np.arange(window, success.size + 1), smooth, label=f"training success ({window}-trial mean)")
+    difficulty = [e["difficulty"] for e in train_log]
+    if any(d is not None for d in difficulty):
+        ax.plot(np.arange(1, len(difficulty) + 1), difficulty, "--", color="gray", label="curriculum difficulty")
+    if probes:
+        ax.plot([p["trial"] for p in probes], [p["passed_before_failure"] / probe_trials for p in probes],
+                "o-", ms=3, label="probe: share passed before the first failure")
+    ax.set_xlabel("training trial")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
