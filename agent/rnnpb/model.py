@@ -148,18 +148,42 @@ class RNNPB:
             raise ValueError(f"no stored sequence {index}; {self.stored_rho.shape[0]} are stored")
         return self.generate(self.stored_pb[index], steps, self.stored_first_inputs[index])
 
-    def denoise(self, noisy: np.ndarray, pb_init: np.ndarray | None = None) -> DenoiseResult:
-        """Ch. 6 de-noising: recognise a noisy sequence, take the stored sequence whose PB is
-        nearest, and regenerate it cleanly from that stored PB. Uses independent recognition
-        (from pb_init, default 0), leaving the continuous recognition state alone."""
+    def denoise(self, noisy: np.ndarray, pb_init: np.ndarray | None = None, rule: str = "pb") -> DenoiseResult:
+        """Ch. 6 de-noising: recognise a noisy sequence, take the stored sequence it is nearest to,
+        and regenerate that one cleanly from its stored PB. Uses independent recognition (from
+        pb_init, default 0), leaving the continuous recognition state alone.
+
+        rule "pb": nearest stored PB (Euclidean). rule "imagery" (beyond the thesis): nearest by
+        the imagery distance, the distance between the series generated from the recognised PB
+        (starting at the noisy first sample) and from each stored PB (at its stored first sample),
+        samples 1 .. T-1 (see nearest_stored). `distance` is then in sensor units."""
         if self.stored_rho.shape[0] == 0:
             raise ValueError("nothing stored yet: train first")
         data = check_sequences(np.asarray(noisy)[None], self.config.n_input)
         pb = self.recognize_many(data, pb_init).pb[0]
-        distances = np.linalg.norm(self.stored_pb - pb, axis=1)
-        index = int(np.argmin(distances))
-        clean = self.generate(self.stored_pb[index], data.shape[1], self.stored_first_inputs[index])
-        return DenoiseResult(index, pb, float(distances[index]), clean)
+        index, distance = self.nearest_stored(pb[None], data[:, 0], data.shape[1], rule)
+        clean = self.generate(self.stored_pb[index[0]], data.shape[1], self.stored_first_inputs[index[0]])
+        return DenoiseResult(int(index[0]), pb, float(distance[0]), clean)
+
+    def nearest_stored(self, pbs: np.ndarray, first_inputs: np.ndarray, length: int,
+                       rule: str = "pb") -> tuple[np.ndarray, np.ndarray]:
+        """Index of the nearest stored sequence and its distance, for each row of pbs (K, B).
+
+        rule "pb": Euclidean distance to the stored PBs (first_inputs, length unused). rule
+        "imagery": root summed squared difference between the series generated (closed loop,
+        `length` samples) from each PB and its first input (K, I), and from each stored PB and its
+        stored first sample, over samples 1 .. length-1."""
+        pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
+        if rule == "pb":
+            d = np.linalg.norm(pbs[:, None, :] - self.stored_pb[None], axis=-1)
+        elif rule == "imagery":
+            imagined = self.generate(pbs, length, first_inputs)[:, 1:]
+            stored = self.generate(self.stored_pb, length, self.stored_first_inputs)[:, 1:]
+            d = np.sqrt(((imagined[:, None] - stored[None]) ** 2).sum(axis=(2, 3)))
+        else:
+            raise ValueError(f"rule must be 'pb' or 'imagery', got {rule!r}")
+        index = np.argmin(d, axis=1)
+        return index, d[np.arange(len(pbs)), index]
 
     def imagine(self, pb: np.ndarray, steps: int, first_input: np.ndarray | None = None) -> np.ndarray:
         """Ch. 6 imagery: the sensations the network expects for a PB vector. Without first_input

@@ -148,6 +148,7 @@ def train_ensemble(
     guard = config.adaptive and config.undo_error_ratio is not None
     undone = np.zeros(n, dtype=np.int64)
     last_w, last_r, last_error = w.copy(), r.copy(), np.full(len(active), np.inf)
+    pb_scale = np.ones(len(active))  # the guard's damping of the PB step, per network (1 = Eq. 5.3 as is)
 
     def run_forward(w: np.ndarray, r: np.ndarray) -> ForwardPass:
         pb = activation(r)  # Eq. 5.2
@@ -170,6 +171,9 @@ def train_ensemble(
                 w[jumped], r[jumped] = last_w[jumped], last_r[jumped]
                 opt.eta[jumped] = np.maximum(opt.eta[jumped] * config.undo_rate_factor, config.eta_min)
                 opt.previous_grad[jumped], opt.previous_step[jumped] = 0.0, 0.0
+                # The PB step of Eq. 5.3 does not depend on eta: damp it too, or the same PB update
+                # is made, undone and made again forever (seen on the Exp. 2 bricks, seed 1).
+                pb_scale[jumped] *= config.undo_rate_factor
                 undone[active[jumped]] += 1
                 fp = run_forward(w, r)
                 mse = sequence_mse(fp, targets)
@@ -186,7 +190,7 @@ def train_ensemble(
             retire(done)
             keep = ~done
             active, w, r, pb = active[keep], w[keep], r[keep], pb[keep]
-            last_w, last_r, mse = last_w[keep], last_r[keep], mse[keep]
+            last_w, last_r, mse, pb_scale = last_w[keep], last_r[keep], mse[keep], pb_scale[keep]
             opt = OptimizerState(opt.eta[keep], opt.previous_grad[keep], opt.previous_step[keep])
             fp = ForwardPass(fp.inputs[keep] if fp.closed_loop else fp.inputs, pb, fp.hidden[keep],
                              fp.outputs[keep], fp.closed_loop)
@@ -197,6 +201,8 @@ def train_ensemble(
             w += modified_rprop_step(config, grad, opt)
         else:
             w -= config.classical_learning_rate * grad
-        r += pb_rho_step(config, pb_delta(grad_pb, pb), n_steps)
+        r += pb_scale[:, None, None] * pb_rho_step(config, pb_delta(grad_pb, pb), n_steps)
+        if guard:  # the damping wears off as the per-weight rates grow back (xi_plus per kept step)
+            pb_scale = np.minimum(pb_scale * config.xi_plus, 1.0)
         steps[active] += 1
     return EnsembleResult(params, rho, optimizer, steps, converged, final_mse, history, undone)

@@ -78,6 +78,22 @@ def test_denoise_returns_the_clean_stored_sequence(trained):
         assert np.mean((out.sequence - sin_sinc()[i]) ** 2) < np.mean((noisy - sin_sinc()[i]) ** 2)
 
 
+def test_denoise_by_imagery_distance(trained):
+    rng = np.random.default_rng(2)
+    for i in range(2):
+        noisy = sin_sinc()[i] + rng.uniform(-0.1, 0.1, size=(11, 1))
+        out = trained.denoise(noisy, rule="imagery")
+        assert out.index == i
+        np.testing.assert_allclose(out.sequence, trained.retrieve(i, 11))
+        # the distance is the one between the two imagined series, in sensor units
+        imagined = trained.generate(out.recognized_pb, 11, noisy[0])[1:]
+        assert out.distance == pytest.approx(np.sqrt(np.sum((imagined - trained.retrieve(i, 11)[1:]) ** 2)))
+    index, distance = trained.nearest_stored(trained.stored_pb, trained.stored_first_inputs, 11, rule="imagery")
+    assert index.tolist() == [0, 1] and np.allclose(distance, 0.0)
+    with pytest.raises(ValueError, match="rule"):
+        trained.denoise(sin_sinc()[0], rule="cosine")
+
+
 def test_imagine_generates_from_the_nearest_stored_start(trained):
     imagined = trained.imagine(trained.stored_pb[1], 11)
     np.testing.assert_allclose(imagined, trained.retrieve(1, 11))

@@ -166,3 +166,20 @@ def test_step_undo_guard_takes_back_updates_that_raise_the_error():
         RNNPBConfig(undo_error_ratio=1.0)
     with pytest.raises(ValueError, match="undo_rate_factor"):
         RNNPBConfig(undo_rate_factor=1.0)
+
+
+def test_step_undo_guard_also_damps_the_pb_step():
+    # Frozen weights (eta = eta_min = 1e-12) and a huge Eq. 5.3 constant: only the PB moves, and
+    # its step overshoots. Undoing it without damping the PB step would repeat the same update
+    # forever (the Exp. 2 brick stall); with it, the guard lets the PB back to its minimum.
+    layout = ParamLayout(1, 12, 1)
+    params = init_params(layout, 3, 1.0, np.random.default_rng(0))
+    pre = train_ensemble(RNNPBConfig(n_input=1, n_hidden=12, n_pb=1, pb_rate_scale=5.0, convergence_mse=1e-12),
+                         params, np.zeros((3, 2, 1)), sin_sinc(), max_steps=1500)
+    frozen = RNNPBConfig(n_input=1, n_hidden=12, n_pb=1, eta_initial=1e-12, eta_min=1e-12, pb_rate_scale=1e4,
+                         convergence_mse=1e-12, undo_error_ratio=1.5)
+    moved = train_ensemble(frozen, pre.params, pre.rho + 0.3, sin_sinc(), max_steps=100)
+    np.testing.assert_allclose(moved.params, pre.params, atol=1e-6)  # the weights hardly moved
+    assert np.all(moved.undone > 0) and np.all(moved.undone < 20)
+    error = moved.mse_history.mean(axis=2)
+    assert np.all(error[:, -1] < 1e-4) and np.all(error[:, -1] < 0.01 * error[:, 0])
