@@ -97,16 +97,21 @@ class JunkPublisher:
 
 def run_soak(*, minutes: float, kind: str, params: dict[str, Any], robots: int, sample_seconds: float,
              autosave_seconds: float, keep_autosaves: int, junk_hz: float, out: Path,
-             workdir: Path | None = None) -> dict[str, Any]:
+             sim_mode: str = "lockstep", control_hz: float = 10.0, workdir: Path | None = None) -> dict[str, Any]:
     from clients.rest import EnactClient
 
+    if sim_mode not in ("lockstep", "realtime"):
+        raise ValueError(f"sim_mode must be 'lockstep' or 'realtime', got {sim_mode!r}")
+    if minutes <= 0 or robots < 1 or sample_seconds <= 0:
+        raise ValueError("minutes and sample_seconds must be > 0 and robots >= 1")
     work = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="enact-soak-"))
     work.mkdir(parents=True, exist_ok=True)
     checkpoint_dir = work / "checkpoints"
     sim_ep, agent_ep = (f"tcp/127.0.0.1:{free_tcp_port()}" for _ in range(2))
     api_port = free_tcp_port()
     env = {**os.environ, "ENACT_LOG_LEVEL": "WARNING", "ENACT_AUTOSAVE_SECONDS": str(autosave_seconds),
-           "ENACT_KEEP_AUTOSAVES": str(keep_autosaves)}
+           "ENACT_KEEP_AUTOSAVES": str(keep_autosaves), "ENACT_SIM_MODE": sim_mode,
+           "ENACT_CONTROL_HZ": str(control_hz)}
     children = {
         "sim": _spawn(["sim", "--listen", sim_ep], env, work / "sim.log"),
         "agent": _spawn(["agent", "--listen", agent_ep, "--connect", sim_ep,
@@ -117,6 +122,7 @@ def run_soak(*, minutes: float, kind: str, params: dict[str, Any], robots: int, 
     result: dict[str, Any] = {
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.platform()}",
         "kind": kind, "params": params, "robots": robots, "minutes": minutes, "work_dir": str(work),
+        "sim_mode": sim_mode, "control_hz": control_hz if sim_mode == "realtime" else None,
         "autosave_seconds": autosave_seconds, "keep_autosaves": keep_autosaves, "junk_hz": junk_hz,
     }
     samples: list[dict[str, Any]] = []

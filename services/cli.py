@@ -142,6 +142,8 @@ def bench_soak(
     autosave_seconds: Annotated[float, typer.Option(help="ENACT_AUTOSAVE_SECONDS of the agent")] = 10.0,
     keep_autosaves: Annotated[int, typer.Option(help="ENACT_KEEP_AUTOSAVES of the agent")] = 3,
     junk_hz: Annotated[float, typer.Option(help="Malformed messages per second (0: none)")] = 50.0,
+    sim_mode: Annotated[str, typer.Option(help="lockstep (as fast as it goes) or realtime")] = "lockstep",
+    control_hz: Annotated[float, typer.Option(help="Steps per second per robot in realtime mode")] = 10.0,
     out: Annotated[Path, typer.Option(help="Where the JSON goes")] = Path("results/bench-soak.json"),
 ) -> None:
     """The deployed stack (three processes) for a long run: memory growth, checkpoints, bad input."""
@@ -159,8 +161,9 @@ def bench_soak(
     if not isinstance(task_params, dict):
         raise typer.BadParameter("--params must be a JSON object")
     result = run_soak(minutes=minutes, kind=kind, params=task_params, robots=robots, sample_seconds=sample_seconds,
-                      autosave_seconds=autosave_seconds, keep_autosaves=keep_autosaves, junk_hz=junk_hz, out=out)
-    table = Table(title=f"enact bench soak: {kind} x {robots}, {minutes:g} min ({result['machine']})")
+                      autosave_seconds=autosave_seconds, keep_autosaves=keep_autosaves, junk_hz=junk_hz, out=out,
+                      sim_mode=sim_mode, control_hz=control_hz)
+    table = Table(title=f"enact bench soak: {kind} x {robots}, {sim_mode}, {minutes:g} min ({result['machine']})")
     for column in ("process", "RSS start MiB", "RSS end MiB", "max MiB", "MiB / 100k steps", "MiB / hour"):
         table.add_column(column, justify="right")
     for name, m in result["memory"].items():
