@@ -7,7 +7,11 @@ backward, left, right) or 0..5 with `turn_actions` (turn left, turn right).
 
 Params (POST /tasks): `scenario` ("simple" | "complex"), `turn_actions` (bool), `rule`
 ("nonlocal" | "local"), `n_features` (default 4 simple / 36 complex), `lr_q`, `lr_w`,
-`curriculum_trials` (complex only: episodes over which the start region grows to full size).
+`beta_a_train`, `beta_a_test`, `w_init_spread`, `normalize_input` (bool), `curriculum_trials`
+(complex only: episodes over which the start region grows to full size; with the gated
+curriculum, the linear floor). Beyond the thesis: `w_init_views` (int: the agent side renders that
+many views over the start region, with its own DockingEnv, and starts W on their prototypes) and
+`curriculum` ("linear" | "gated", with `gate_success`, `gate_window`, `gate_step`).
 """
 
 from __future__ import annotations
@@ -21,11 +25,15 @@ import numpy as np
 from services.tasks.base import StreamSpec, TaskKind, known_params
 
 _SCENARIOS = ("simple", "complex")
-_LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test")
+_LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread",
+                 "normalize_input")
+_WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
+VIEW_SEED_BASE = 3_000_000  # as in services/experiments/docking.py
 
 
 def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
-    out = known_params(params, ("scenario", "turn_actions", "curriculum_trials", *_LEARNER_KEYS), "docking")
+    out = known_params(params, ("scenario", "turn_actions", "curriculum_trials", *_LEARNER_KEYS, *_WORLD_KEYS),
+                       "docking")
     out.setdefault("scenario", "simple")
     out.setdefault("turn_actions", False)
     if out["scenario"] not in _SCENARIOS:
@@ -45,6 +53,24 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
             raise ValueError(f"{key} must be a positive number")
     if "rule" in out and out["rule"] not in ("nonlocal", "local"):
         raise ValueError("rule must be 'nonlocal' or 'local'")
+    if "normalize_input" in out and not isinstance(out["normalize_input"], bool):
+        raise ValueError("normalize_input must be a boolean")
+    if "w_init_spread" in out and (not isinstance(out["w_init_spread"], (int, float))
+                                   or isinstance(out["w_init_spread"], bool) or not 0 < out["w_init_spread"] <= 1):
+        raise ValueError("w_init_spread must be a number in (0, 1]")
+    out.setdefault("w_init_views", 0)
+    if not isinstance(out["w_init_views"], int) or isinstance(out["w_init_views"], bool) or not 0 <= out["w_init_views"] <= 5000:
+        raise ValueError("w_init_views must be an integer in 0..5000")
+    out.setdefault("curriculum", "linear")
+    if out["curriculum"] not in ("linear", "gated"):
+        raise ValueError("curriculum must be 'linear' or 'gated'")
+    out.setdefault("gate_success", 0.7)
+    out.setdefault("gate_window", 20)
+    out.setdefault("gate_step", 0.1)
+    for key, kind in (("gate_success", (int, float)), ("gate_step", (int, float)), ("gate_window", int)):
+        if not isinstance(out[key], kind) or isinstance(out[key], bool):
+            raise ValueError(f"{key} must be a number" + (" (integer)" if kind is int else ""))
+    GatedCurriculum(out["gate_success"], out["gate_window"], out["gate_step"])  # raises on bad ranges
     return out
 
 
@@ -56,7 +82,17 @@ def make_learner(params: Mapping[str, Any], seed: int):
         n_actions=6 if params.get("turn_actions") else 4,
         **{k: params[k] for k in _LEARNER_KEYS if k in params and k in names},
     )
-    return DockingAgent(config, seed=seed)
+    agent = DockingAgent(config, seed=seed)
+    if params.get("w_init_views"):  # the same views as the in-process experiment renders
+        from sim.docking import DockingEnv
+
+        env = DockingEnv(scenario=params.get("scenario", "simple"), turn_actions=bool(params.get("turn_actions")))
+        try:
+            views, _ = env.sample_views(params["w_init_views"], seed=VIEW_SEED_BASE + seed)
+        finally:
+            env.close()
+        agent.init_features_from_views(views)
+    return agent
 
 
 class GatedCurriculum:
@@ -93,17 +129,33 @@ class GatedCurriculum:
 
 
 class Curriculum(gymnasium.Wrapper):
-    """Learning from easy missions (Sec. 3.2): the start region grows linearly over the episodes."""
+    """Learning from easy missions (Sec. 3.2): the start region grows linearly over the episodes,
+    or, with a `gate`, when the recent episodes succeeded (GatedCurriculum, linear floor)."""
 
-    def __init__(self, env: gymnasium.Env, trials: int) -> None:
+    def __init__(self, env: gymnasium.Env, trials: int, gate: GatedCurriculum | None = None) -> None:
         super().__init__(env)
         self.trials = trials
         self.episodes = 0
+        self.gate = gate
+        self._in_episode = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        difficulty = 1.0 if self.trials <= 0 else min(1.0, (self.episodes + 1) / self.trials)
+        if self.gate is not None:
+            if self._in_episode:  # an episode cut short (e.g. the task stopped) counts as a failure
+                self.gate.record(False)
+            difficulty = 1.0 if self.trials <= 0 else self.gate.difficulty
+        else:
+            difficulty = 1.0 if self.trials <= 0 else min(1.0, (self.episodes + 1) / self.trials)
         self.episodes += 1
+        self._in_episode = True
         return self.env.reset(seed=seed, options={"difficulty": difficulty, **(options or {})})
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.gate is not None and (terminated or truncated) and self._in_episode:
+            self.gate.record(bool(info["success"]))
+            self._in_episode = False
+        return obs, reward, terminated, truncated, info
 
 
 def make_world(params: Mapping[str, Any], seed: int) -> gymnasium.Env:
@@ -111,7 +163,11 @@ def make_world(params: Mapping[str, Any], seed: int) -> gymnasium.Env:
 
     env = DockingEnv(scenario=params["scenario"], turn_actions=params["turn_actions"])
     if params["scenario"] == "complex":
-        return Curriculum(env, params["curriculum_trials"])
+        gate = None
+        if params.get("curriculum") == "gated":
+            gate = GatedCurriculum(params["gate_success"], params["gate_window"], params["gate_step"],
+                                   params["curriculum_trials"])
+        return Curriculum(env, params["curriculum_trials"], gate)
     return env
 
 
