@@ -28,6 +28,11 @@ import typer
 PROBE_SEED_BASE = 1_000_000  # probe and test episodes are seeded apart from training
 TEST_SEED_BASE = 2_000_000
 VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
+# Named settings beyond the thesis (`--preset NAME`); options given on the command line win.
+# DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
+PRESETS: dict[str, dict[str, Any]] = {
+    "enact": dict(normalize_input=True, beta_a_train=10.0, w_init_spread=0.1, w_init_views=500),
+}
 
 
 @dataclass
@@ -53,6 +58,7 @@ class DockingRun:
     w_init_spread: float | None = None  # None: DockingConfig's default
     normalize_input: bool | None = None  # None: DockingConfig's default
     w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
+    preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
 
@@ -255,18 +261,30 @@ def _blocks(values: list[bool], size: int) -> list[float]:
     return [sum(values[i : i + size]) / len(values[i : i + size]) for i in range(0, len(values), size)]
 
 
+def run_from_options(preset: str | None, **options) -> DockingRun:
+    """DockingRun from CLI options: the preset's values first, then every option given (not None)."""
+    if preset is not None and preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
+    settings = {**PRESETS[preset], "preset": preset} if preset else {}
+    settings.update({key: value for key, value in options.items() if value is not None})
+    return DockingRun(**settings)
+
+
 def register(groups) -> None:
     @groups.experiment.command("docking")
     def docking(
         scenario: str = typer.Option("simple", help="simple (near starts) or complex (curriculum to 1.5 m)"),
         seed: int = typer.Option(0, help="seeds the network and the training start poses"),
         turn_actions: bool = typer.Option(False, "--turn-actions", help="add turn-left / turn-right"),
-        rule: str = typer.Option("nonlocal", help="feature rule: nonlocal (Eq. 3.16) or local"),
+        preset: str = typer.Option(None, help="named settings beyond the thesis, e.g. 'enact' (see PRESETS)"),
+        rule: str = typer.Option(None, help="feature rule: nonlocal (Eq. 3.16, default) or local"),
         train_trials: int = typer.Option(None, help="default: simple 300 (stops at perfect), complex 2000"),
         test_trials: int = typer.Option(None, help="default: simple 200, complex 725"),
-        probe_trials: int = typer.Option(40, help="simple: fixed probe set for rewards_until_perfect"),
-        stop_when_perfect: bool = typer.Option(True, help="simple: stop training at the first perfect probe"),
-        curriculum_fraction: float = typer.Option(0.5, help="complex: share of training to grow the start region"),
+        probe_trials: int = typer.Option(None, help="simple: fixed probe set for rewards_until_perfect (40)"),
+        stop_when_perfect: bool = typer.Option(
+            None, "--stop-when-perfect/--no-stop-when-perfect", help="simple: stop at the first perfect probe (default)"
+        ),
+        curriculum_fraction: float = typer.Option(None, help="complex: share of training to grow the start region (0.5)"),
         lr_q: float = typer.Option(None, help="override DockingConfig.lr_q"),
         lr_w: float = typer.Option(None, help="override DockingConfig.lr_w"),
         beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
@@ -275,20 +293,20 @@ def register(groups) -> None:
             None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
         ),
         curriculum: str = typer.Option(
-            "linear", help="complex: linear (thesis-like) or gated (grow when recent training success is high)"
+            None, help="complex: linear (thesis-like, default) or gated (grow when recent training success is high)"
         ),
-        gate_success: float = typer.Option(0.7, help="gated: success share needed to grow the region"),
-        gate_window: int = typer.Option(20, help="gated: trials judged at each size"),
-        gate_step: float = typer.Option(0.1, help="gated: difficulty added at each gate"),
+        gate_success: float = typer.Option(None, help="gated: success share needed to grow the region (0.7)"),
+        gate_window: int = typer.Option(None, help="gated: trials judged at each size (20)"),
+        gate_step: float = typer.Option(None, help="gated: difficulty added at each gate (0.1)"),
         w_init_views: int = typer.Option(
-            0, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
+            None, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
         ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
         try:
-            run = DockingRun(
-                scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
+            run = run_from_options(
+                preset, scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,

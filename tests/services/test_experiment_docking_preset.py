@@ -1,0 +1,36 @@
+"""`enact experiment docking --preset NAME`: named settings beyond the thesis, options still win."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from services.experiments.docking import PRESETS, DockingRun, run_from_options
+from tests.services.test_experiment_docking import make_app
+
+
+def test_preset_fills_settings_and_explicit_options_win():
+    run = run_from_options("enact", scenario="complex", lr_w=0.5, seed=None)
+    for key, value in PRESETS["enact"].items():
+        if key != "lr_w":
+            assert getattr(run, key) == value
+    assert run.lr_w == 0.5 and run.preset == "enact" and run.seed == 0
+    plain = run_from_options(None, scenario="complex")
+    assert plain == DockingRun(scenario="complex")  # no preset: the thesis's settings
+    with pytest.raises(ValueError, match="unknown preset"):
+        run_from_options("best", scenario="simple")
+
+
+def test_cli_preset_run_records_preset_and_config(tmp_path):
+    args = ["experiment", "docking", "--scenario", "simple", "--preset", "enact", "--w-init-views", "6",
+            "--train-trials", "2", "--test-trials", "2", "--probe-trials", "1", "--out", str(tmp_path)]
+    result = CliRunner().invoke(make_app(), args)
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    data = json.loads((tmp_path / "docking-simple.json").read_text())
+    assert data["run"]["preset"] == "enact" and data["run"]["w_init_views"] == 6
+    assert data["config"]["normalize_input"] is PRESETS["enact"]["normalize_input"]
+    assert data["config"]["beta_a_train"] == PRESETS["enact"]["beta_a_train"]
+    refused = CliRunner().invoke(make_app(), ["experiment", "docking", "--preset", "nope", "--out", str(tmp_path)])
+    assert refused.exit_code != 0 and "preset" in refused.output
