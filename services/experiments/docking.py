@@ -271,6 +271,19 @@ def run_from_options(preset: str | None, **options) -> DockingRun:
 
 
 def register(groups) -> None:
+    @groups.experiment.command("docking-bounds")
+    def docking_bounds(
+        seed: int = typer.Option(0, help="seeds the tabular SARSA runs and their training starts"),
+        test_trials: int = typer.Option(725, help="test start poses (those of `experiment docking`)"),
+        out: Path = typer.Option(Path("results"), help="output directory"),
+    ) -> None:
+        """Upper bounds without the vision learner: a true-pose oracle and tabular SARSA on pose bins."""
+        from services.experiments.docking_bounds import run_bounds
+
+        if test_trials < 1:
+            raise typer.BadParameter("test_trials must be >= 1")
+        typer.echo(json.dumps(run_bounds(seed, test_trials, out), indent=2))
+
     @groups.experiment.command("docking")
     def docking(
         scenario: str = typer.Option("simple", help="simple (near starts) or complex (curriculum to 1.5 m)"),

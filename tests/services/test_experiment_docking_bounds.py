@@ -1,0 +1,41 @@
+"""`enact experiment docking-bounds` pieces: the true-pose oracle and the pose bins of tabular SARSA."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from services.experiments.docking_bounds import blind_env, oracle, oracle_action, pose_bin, tabular_sarsa
+from sim.docking import BACKWARD, FORWARD, LEFT, RIGHT, TURN_LEFT
+
+
+def test_oracle_docks_from_full_distance_starts_with_the_default_noise():
+    assert oracle(False, 12) == 1.0
+    assert oracle(True, 12) == 1.0
+
+
+def test_oracle_decisions():
+    assert oracle_action((-1.5, 0.05, 0.0), False) == FORWARD  # far: small offsets wait
+    assert oracle_action((-1.5, 0.2, 0.0), False) == RIGHT
+    assert oracle_action((-0.6, -0.05, 0.0), False) == LEFT  # near: tight
+    assert oracle_action((-0.3, 0.0, 0.0), False) == BACKWARD
+    assert oracle_action((-1.0, 0.0, -0.2), True) == TURN_LEFT
+
+
+def test_pose_bins_cover_distance_and_lateral_offset():
+    assert pose_bin((-0.31, -0.5, 0.0), 6, 6) == 0
+    assert pose_bin((-2.5, 0.5, 0.0), 6, 6) == 35
+    assert pose_bin((-0.31, 0.01, 0.0), 6, 6) == 3  # edges -0.3, -0.15, 0, 0.15, 0.3
+    bins = {pose_bin((-d, y, 0.0), 4, 9) for d in np.linspace(0.3, 2.1, 20) for y in np.linspace(-0.4, 0.4, 30)}
+    assert bins == set(range(36))
+
+
+def test_blind_env_skips_rendering_but_keeps_the_dynamics():
+    env = blind_env(False)
+    try:
+        obs, info = env.reset(seed=1)
+        assert not obs.any() and env.last_frame is None
+        obs, _, _, _, info2 = env.step(FORWARD)
+        assert info2["pose"][0] > info["pose"][0]  # walked towards the landmark
+    finally:
+        env.close()
+    assert 0.0 <= tabular_sarsa(False, 2, 2, 2.0, seed=0, train_trials=3, test_trials=2) <= 1.0
