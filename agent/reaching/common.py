@@ -14,16 +14,31 @@ from dataclasses import dataclass
 import torch
 
 
+# Which earlier prediction error Eq. 4.11's "delta(t-1)" is, for the chosen action neuron:
+#   "neuron": that neuron's own error the last time it was chosen (our first reading);
+#   "step":   Rprop's reading (Riedmiller and Braun 1993): the neuron's gradient one time step
+#             ago, which is zero unless the same neuron was chosen then (rate unchanged);
+#   "global": the network's error one time step ago, whichever neuron was chosen then.
+PREVIOUS_ERROR_RULES = ("neuron", "step", "global")
+
+
 @dataclass(frozen=True)
 class AdaptiveRateConfig:
-    """Eq. 4.11, with the thesis's values: xi+ = 1.05, xi- = 0.95, eta in [1e-4, 1]."""
+    """Eq. 4.11, with the thesis's values: xi+ = 1.05, xi- = 0.95, eta in [1e-4, 1].
+
+    `previous_error` picks the reading of delta(t-1) (PREVIOUS_ERROR_RULES); the thesis does not
+    say, "neuron" is the default (see docs/reaching.md for what each measured).
+    """
 
     xi_up: float = 1.05
     xi_down: float = 0.95
     eta_min: float = 1e-4
     eta_max: float = 1.0
+    previous_error: str = "neuron"
 
     def check(self) -> None:
+        if self.previous_error not in PREVIOUS_ERROR_RULES:
+            raise ValueError(f"previous_error must be one of {PREVIOUS_ERROR_RULES}, got {self.previous_error!r}")
         if not (self.xi_up > 1.0 and 0.0 < self.xi_down < 1.0):
             raise ValueError(f"need xi_up > 1 > xi_down > 0, got {self.xi_up}, {self.xi_down}")
         if not (0.0 < self.eta_min <= self.eta_max):
@@ -43,6 +58,17 @@ def adapt_rates(eta: torch.Tensor, previous_delta: torch.Tensor, delta: torch.Te
     grown = torch.clamp(eta * cfg.xi_up, max=cfg.eta_max)
     shrunk = torch.clamp(eta * cfg.xi_down, min=cfg.eta_min)
     return torch.where(product > 0, grown, torch.where(product < 0, shrunk, eta))
+
+
+def remember_errors(previous_delta: torch.Tensor, run: torch.Tensor, action: torch.Tensor, delta: torch.Tensor,
+                    rule: str) -> None:
+    """Store delta (R,) as each run's "previous error" (R, actions) for its next Eq. 4.11 test."""
+    if rule == "step":
+        previous_delta.zero_()
+    if rule == "global":
+        previous_delta.copy_(delta[:, None].expand_as(previous_delta))
+    else:
+        previous_delta[run, action] = delta
 
 
 def sample_softmax(logits: torch.Tensor, beta: float, generator: torch.Generator) -> torch.Tensor:

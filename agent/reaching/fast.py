@@ -20,7 +20,7 @@ import math
 import numpy as np
 import torch
 
-from agent.reaching.common import check_runs
+from agent.reaching.common import PREVIOUS_ERROR_RULES, check_runs
 from agent.reaching.cubic import CubicConfig, cubic_weight_count
 from agent.reaching.kernels import cubic_steps, unified_greedy, unified_steps
 from agent.reaching.train import TrainResult
@@ -129,6 +129,9 @@ class FastUnified(_FastRuns):
         self.config = config
         self.states = self.actions  # Eq. 4.1: one state unit per action
         self.W = rng.random((self.runs, self.cells, self.cells, self.states)) * config.init_scale
+        if config.normalize_w:
+            self.W /= np.sqrt(np.square(self.W).sum(axis=(1, 2), keepdims=True))
+        self.W_scale = np.ones((self.runs, self.states))  # W stays the weights between kernel calls
         self.Q = rng.random((self.runs, self.actions, self.states)) * config.init_scale
         self.eta = np.full((self.runs, self.actions), float(config.q_rate))
         self.previous_delta = np.zeros((self.runs, self.actions))
@@ -140,10 +143,15 @@ class FastUnified(_FastRuns):
 
     def _kernel(self, uniforms, new_hand, new_obj) -> None:
         c, rates = self.config, self.config.rates
-        unified_steps(self.W, self.Q, self.eta, self.previous_delta, self.hand, self.object, uniforms, new_hand,
-                      new_obj, self.next_cell, self.active, c.beta_state_train, c.beta_action_train, c.w_rate,
-                      c.adaptive, c.local_rule, rates.xi_up, rates.xi_down, rates.eta_min, rates.eta_max,
+        self.W_scale[:] = 1.0
+        sqnorm = np.square(self.W).sum(axis=(1, 2))  # exact at every call: no drift of the running sums
+        unified_steps(self.W, self.W_scale, sqnorm, self.Q, self.eta, self.previous_delta, self.hand, self.object,
+                      uniforms, new_hand, new_obj, self.next_cell, self.active, c.beta_state_train,
+                      c.beta_action_train, c.w_rate, c.adaptive, c.local_rule, c.normalize_w, rates.xi_up,
+                      rates.xi_down, rates.eta_min, rates.eta_max, PREVIOUS_ERROR_RULES.index(rates.previous_error),
                       self.punishment, self.squared_error, self.successes)
+        if c.normalize_w:
+            self.W *= self.W_scale[:, None, None, :]  # fold the per-unit scales back in
 
     def greedy(self) -> np.ndarray:
         return unified_greedy(self.W, self.Q, self.config.beta_state_test)

@@ -74,21 +74,31 @@ def cubic_steps(Q, hand, obj, uniforms, new_hand, new_obj, next_cell, active,
 
 
 @njit(cache=True, parallel=True)
-def unified_steps(W, Q, eta, previous_delta, hand, obj, uniforms, new_hand, new_obj, next_cell, active,
-                  beta_state, beta_action, w_rate, adaptive, local_rule, xi_up, xi_down, eta_min, eta_max,
-                  punishment, squared_error, successes):
-    """`uniforms.shape[1]` iterations of every active run of the unified architecture (Fig. 4.2)."""
+def unified_steps(W, W_scale, W_sqnorm, Q, eta, previous_delta, hand, obj, uniforms, new_hand, new_obj, next_cell,
+                  active, beta_state, beta_action, w_rate, adaptive, local_rule, normalize, xi_up, xi_down, eta_min,
+                  eta_max, previous_rule, punishment, squared_error, successes):
+    """`uniforms.shape[1]` iterations of every active run of the unified architecture (Fig. 4.2).
+
+    The Sigma-Pi weights are W[r, h, o, j] * W_scale[r, j] (the scale stays 1 unless `normalize`).
+    With `normalize` (Sec. 3.3.1, see UnifiedConfig.normalize_w) every updated weight is rectified
+    to be >= 0 and its unit's weight vector rescaled to length 1; the rescaling of a whole unit is
+    the one number W_scale[r, j], and W_sqnorm[r, j] = sum of W[r, :, :, j]^2 is kept up to date,
+    so an iteration still costs O(states x actions). `previous_rule` 0 / 1 / 2 is the
+    "neuron" / "step" / "global" reading of Eq. 4.11's delta(t-1) (common.PREVIOUS_ERROR_RULES).
+    """
     runs, steps = uniforms.shape
     actions, states = Q.shape[1], Q.shape[2]
     for r in prange(runs):
         if not active[r]:
             continue
         s = np.empty(states)
+        w = np.empty(states)
         action_input = np.empty(actions)
         cumulative = np.empty(actions)
         h, o = hand[r], obj[r]
         for t in range(steps):
-            w = W[r, h, o]  # Eq. 4.2 with one-hot H, O: h_j = W_j,hand,object
+            for j in range(states):
+                w[j] = W[r, h, o, j] * W_scale[r, j]  # Eq. 4.2 with one-hot H, O: h_j = W_j,hand,object
             largest = w[0]
             for j in range(1, states):
                 if w[j] > largest:
@@ -111,7 +121,18 @@ def unified_steps(W, Q, eta, previous_delta, hand, obj, uniforms, new_hand, new_
             delta = reward - value  # Eq. 4.7
             for j in range(states):  # Eq. 4.10, with Q_a. before its update (sum_k Q_ak s_k = v)
                 bracket = 1.0 if local_rule else Q[r, a, j] - value
-                W[r, h, o, j] += w_rate * delta * s[j] * bracket
+                updated = w[j] + w_rate * delta * s[j] * bracket
+                if not normalize:
+                    W[r, h, o, j] = updated
+                    continue
+                updated = max(updated, 0.0)  # rectified (Sec. 3.3.1)
+                stored = updated / W_scale[r, j]
+                sqnorm = W_sqnorm[r, j] - W[r, h, o, j] * W[r, h, o, j] + stored * stored
+                if sqnorm <= 1e-300:  # the unit's last positive weight: keep it as it was
+                    continue
+                W[r, h, o, j] = stored
+                W_sqnorm[r, j] = sqnorm
+                W_scale[r, j] = 1.0 / math.sqrt(sqnorm)  # length 1
             rate = eta[r, a]
             if adaptive:  # Eq. 4.11: grow while the error keeps its sign, shrink when it flips
                 product = previous_delta[r, a] * delta
@@ -120,6 +141,9 @@ def unified_steps(W, Q, eta, previous_delta, hand, obj, uniforms, new_hand, new_
                 elif product < 0:
                     rate = max(rate * xi_down, eta_min)
                 eta[r, a] = rate
+                if previous_rule != 0:  # "step": only this neuron has a gradient now; "global": all see delta
+                    for i in range(actions):
+                        previous_delta[r, i] = delta if previous_rule == 2 else 0.0
                 previous_delta[r, a] = delta
             for j in range(states):
                 Q[r, a, j] += rate * delta * s[j]  # Eq. 4.8

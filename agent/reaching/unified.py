@@ -23,6 +23,7 @@ from agent.reaching.common import (
     adapt_rates,
     check_positive,
     check_runs,
+    remember_errors,
     sample_softmax,
     uniform,
 )
@@ -49,6 +50,7 @@ class UnifiedConfig:
     adaptive: bool = True  # Eq. 4.11 on Q
     rates: AdaptiveRateConfig = field(default_factory=AdaptiveRateConfig)
     local_rule: bool = False  # drop the bracket (Q_ij - sum_k Q_ik s_k) of Eq. 4.10
+    normalize_w: bool = False  # Sec. 3.3.1: W rectified >= 0, each unit's weights at length 1
     init_scale: float = 0.01
 
     def check(self) -> None:
@@ -59,6 +61,11 @@ class UnifiedConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def normalize_units(W: torch.Tensor) -> torch.Tensor:
+    """Each unit's Sigma-Pi weight vector (over all hand, object cells) scaled to length 1."""
+    return W / W.square().sum(dim=(1, 2), keepdim=True).sqrt().clamp(min=1e-300)
 
 
 def unified_weight_count(cells: int, actions: int) -> int:
@@ -79,6 +86,8 @@ class UnifiedSigmaPi:
         self.generator = generator
         device = generator.device
         self.W = uniform((self.runs, self.cells, self.cells, self.states), config.init_scale, generator, device)
+        if config.normalize_w:
+            self.W = normalize_units(self.W)
         self.Q = uniform((self.runs, self.actions, self.states), config.init_scale, generator, device)
         self.eta = torch.full((self.runs, self.actions), config.q_rate, device=device)
         self.previous_delta = torch.zeros((self.runs, self.actions), device=device)
@@ -126,10 +135,13 @@ class UnifiedSigmaPi:
         else:
             dW = delta[:, None] * s * (q_row - value[:, None])  # Eq. 4.10 (sum_k Q_ik s_k = v)
         self.W[self._run, hand, obj] += self.config.w_rate * dW
+        if self.config.normalize_w:  # Sec. 3.3.1, dense here (the compiled kernel keeps one scale per unit)
+            self.W[self._run, hand, obj] = self.W[self._run, hand, obj].clamp(min=0.0)
+            self.W = normalize_units(self.W)
         if self.config.adaptive:  # Eq. 4.11
             eta = adapt_rates(self.eta[self._run, action], self.previous_delta[self._run, action], delta, self.config.rates)
             self.eta[self._run, action] = eta
-            self.previous_delta[self._run, action] = delta
+            remember_errors(self.previous_delta, self._run, action, delta, self.config.rates.previous_error)
         else:
             eta = self.eta[self._run, action]
         self.Q[self._run, action] = q_row + eta[:, None] * delta[:, None] * s  # Eq. 4.8

@@ -23,7 +23,8 @@ from typing import Any
 def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, threads: int = 1,
                       adaptive: bool = True, punishment: bool = True, local_rule: bool = False,
                       max_iterations: int | None = None, w_rate: float | None = None, q_rate: float | None = None,
-                      out: Path = Path("results")) -> dict[str, Any]:
+                      eta_min: float | None = None, eta_max: float | None = None, normalize_w: bool = False,
+                      previous_error: str = "neuron", out: Path = Path("results")) -> dict[str, Any]:
     import numba
     import numpy as np
 
@@ -47,9 +48,12 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
     def make(count: int, rng):
         if arch == "cubic":
             return FastCubic(next_cell, count, CubicConfig(**rates), rng=rng, punishment=penalty)
+        from agent.reaching.common import AdaptiveRateConfig
         from agent.reaching.unified import UnifiedConfig
 
-        config = UnifiedConfig(adaptive=adaptive, local_rule=local_rule, **rates)
+        bounds = {k: v for k, v in (("eta_min", eta_min), ("eta_max", eta_max)) if v is not None}
+        config = UnifiedConfig(adaptive=adaptive, local_rule=local_rule, normalize_w=normalize_w,
+                               rates=AdaptiveRateConfig(previous_error=previous_error, **bounds), **rates)
         return FastUnified(next_cell, count, config, rng=rng, punishment=penalty)
 
     started = time.perf_counter()  # compile (or load from cache) outside the timed part
@@ -62,7 +66,10 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
     check_every = min(check_every, max(1, cap // 10))
     suffix = "".join(s for s, on in (("-no-adaptive", arch == "unified" and not adaptive),
                                      ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
-    suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
+    suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate), ("etamin", eta_min),
+                                                              ("etamax", eta_max)) if value is not None)
+    suffix += "-normalized" if normalize_w else ""
+    suffix += f"-previous-{previous_error}" if previous_error != "neuron" else ""
     stem = f"reaching-{arch}-{size}x{size}{suffix}-numba"
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -113,13 +120,18 @@ def register_fast(groups) -> None:
         max_iterations: int = typer.Option(None, help="cap per run (default: about 10x the thesis's)"),
         w_rate: float = typer.Option(None, help="override the Sigma-Pi learning rate (unified)"),
         q_rate: float = typer.Option(None, help="override the (initial) Q learning rate"),
+        eta_min: float = typer.Option(None, help="unified: lower bound of the Eq. 4.11 rates (thesis 1e-4)"),
+        eta_max: float = typer.Option(None, help="unified: upper bound of the Eq. 4.11 rates (thesis 1.0)"),
+        normalize_w: bool = typer.Option(False, "--normalize-w", help="unified: W >= 0, each unit at length 1 (Sec. 3.3.1)"),
+        previous_error: str = typer.Option("neuron", help="unified: Eq. 4.11's delta(t-1): neuron | step | global"),
         out: Path = typer.Option(Path("results"), help="output folder"),
     ) -> None:
         """Train R runs on the compiled kernels (lone-run speed; unified 4x4 and up)."""
         try:
             record = run_reaching_fast(arch, size, runs, seed=seed, threads=threads, adaptive=adaptive,
                                        punishment=punishment, local_rule=local_rule, max_iterations=max_iterations,
-                                       w_rate=w_rate, q_rate=q_rate, out=out)
+                                       w_rate=w_rate, q_rate=q_rate, eta_min=eta_min, eta_max=eta_max,
+                                       normalize_w=normalize_w, previous_error=previous_error, out=out)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         keys = ("arch", "size", "runs", "converged_runs", "iterations_mean", "iterations_std", "error_rate",

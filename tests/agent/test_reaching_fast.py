@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from agent.reaching.common import AdaptiveRateConfig
 from agent.reaching.cubic import CubicConfig, CubicQ
 from agent.reaching.fast import FastCubic, FastUnified, train_fast_until_converged
 from agent.reaching.unified import UnifiedConfig, UnifiedSigmaPi
@@ -61,9 +62,12 @@ def test_cubic_kernel_matches_torch_path(runs):
     np.testing.assert_array_equal(fast.greedy(), ref.greedy().numpy())
 
 
-@pytest.mark.parametrize("adaptive,local_rule", [(True, False), (False, False), (True, True)])
-def test_unified_kernel_matches_torch_path(adaptive, local_rule):
-    config = UnifiedConfig(adaptive=adaptive, local_rule=local_rule, w_rate=1.0)
+@pytest.mark.parametrize("adaptive,local_rule,normalize_w,previous", [
+    (True, False, False, "neuron"), (False, False, False, "neuron"), (True, True, False, "neuron"),
+    (True, False, True, "neuron"), (True, False, False, "step"), (True, False, False, "global")])
+def test_unified_kernel_matches_torch_path(adaptive, local_rule, normalize_w, previous):
+    config = UnifiedConfig(adaptive=adaptive, local_rule=local_rule, w_rate=1.0, normalize_w=normalize_w,
+                           rates=AdaptiveRateConfig(previous_error=previous))
     world, ref, start, cells, stream, (squared, successes) = _reference_and_stream(UnifiedSigmaPi, config, 2, 2, 300, seed=3)
     fast = FastUnified(world.next_cell.numpy(), 2, config, rng=np.random.default_rng(0))
     _load(fast, start, cells)
@@ -75,6 +79,9 @@ def test_unified_kernel_matches_torch_path(adaptive, local_rule):
     np.testing.assert_array_equal(fast.hand, world.hand.numpy())
     np.testing.assert_array_equal(fast.successes, successes.numpy())
     np.testing.assert_array_equal(fast.greedy(), ref.greedy().numpy())
+    if normalize_w:  # Sec. 3.3.1: non-negative, every unit at length 1 (the per-unit scales folded back in)
+        assert fast.W.min() >= 0.0
+        np.testing.assert_allclose(np.sqrt(np.square(fast.W).sum(axis=(1, 2))), 1.0, atol=1e-9)
 
 
 def test_fast_training_converges_and_is_seeded():
