@@ -58,6 +58,7 @@ class DockingRun:
     w_init_spread: float | None = None  # None: DockingConfig's default
     normalize_input: bool | None = None  # None: DockingConfig's default
     w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
+    view_yaw_std: float | None = None  # heading spread of those views; None: 0.05 rad, 0.15 with turns
     preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
@@ -75,6 +76,8 @@ class DockingRun:
             raise ValueError("train_trials must be >= 0, test_trials and probe_trials >= 1")
         if self.curriculum not in ("linear", "gated"):
             raise ValueError(f"curriculum must be 'linear' or 'gated', got {self.curriculum!r}")
+        if self.view_yaw_std is not None and not (0.0 <= self.view_yaw_std <= 1.0):
+            raise ValueError(f"view_yaw_std must lie in [0, 1] rad, got {self.view_yaw_std}")
         if self.w_init_views < 0:
             raise ValueError(f"w_init_views must be >= 0, got {self.w_init_views}")
         if not 0.0 < self.curriculum_fraction <= 1.0:
@@ -174,7 +177,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     )
     agent = DockingAgent(config, seed=run.seed)
     if run.w_init_views:  # views over the full start region (d = 1 for complex), own seed
-        views, _ = train_env.sample_views(run.w_init_views, seed=VIEW_SEED_BASE + run.seed)
+        yaw_std = run.view_yaw_std if run.view_yaw_std is not None else (0.15 if run.turn_actions else 0.05)
+        views, _ = train_env.sample_views(run.w_init_views, seed=VIEW_SEED_BASE + run.seed, yaw_std=yaw_std)
         agent.init_features_from_views(views)
     curriculum = run.scenario == "complex"
     test_difficulty = 1.0 if curriculum else None
@@ -314,6 +318,7 @@ def register(groups) -> None:
         w_init_views: int = typer.Option(
             None, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
         ),
+        view_yaw_std: float = typer.Option(None, help="heading std (rad) of those views (0.05; 0.15 with turns)"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -325,7 +330,7 @@ def register(groups) -> None:
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
-                gate_window=gate_window, gate_step=gate_step, out=out,
+                gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

@@ -86,14 +86,16 @@ def oracle(turn_actions: bool, test_trials: int) -> float:
 
 
 def tabular_sarsa(turn_actions: bool, n_distance: int, n_lateral: int, beta_a_train: float, seed: int,
-                  train_trials: int = 2000, test_trials: int = 725, lr: float = 0.1, gamma: float = 0.9) -> float:
+                  train_trials: int = 2000, test_trials: int = 725, lr: float = 0.1, gamma: float = 0.9,
+                  beta_a_test: float | None = None) -> float:
+    """Test success rate; the test policy is greedy, or softmax at beta_a_test if given."""
     env = blind_env(turn_actions)
     rng = np.random.default_rng(seed)
     n_actions = int(env.action_space.n)
     Q = rng.uniform(0.0, 0.01, (n_distance * n_lateral, n_actions))
 
-    def draw(state: int) -> int:
-        z = np.exp(beta_a_train * (Q[state] - Q[state].max()))
+    def draw(state: int, beta: float = beta_a_train) -> int:
+        z = np.exp(beta * (Q[state] - Q[state].max()))
         return int(rng.choice(n_actions, p=z / z.sum()))
 
     try:
@@ -111,8 +113,11 @@ def tabular_sarsa(turn_actions: bool, n_distance: int, n_lateral: int, beta_a_tr
                 if terminated or truncated:
                     break
                 state, action = next_state, next_action
-        greedy = lambda pose: int(np.argmax(Q[pose_bin(pose, n_distance, n_lateral)]))  # noqa: E731
-        wins = sum(run_episode(env, greedy, TEST_SEED_BASE + k) for k in range(test_trials))
+        def policy(pose) -> int:
+            state = pose_bin(pose, n_distance, n_lateral)
+            return int(np.argmax(Q[state])) if beta_a_test is None else draw(state, beta_a_test)
+
+        wins = sum(run_episode(env, policy, TEST_SEED_BASE + k) for k in range(test_trials))
     finally:
         env.close()
     return wins / test_trials

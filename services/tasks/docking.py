@@ -88,7 +88,8 @@ def make_learner(params: Mapping[str, Any], seed: int):
 
         env = DockingEnv(scenario=params.get("scenario", "simple"), turn_actions=bool(params.get("turn_actions")))
         try:
-            views, _ = env.sample_views(params["w_init_views"], seed=VIEW_SEED_BASE + seed)
+            yaw_std = 0.15 if params.get("turn_actions") else 0.05  # as the in-process default
+            views, _ = env.sample_views(params["w_init_views"], seed=VIEW_SEED_BASE + seed, yaw_std=yaw_std)
         finally:
             env.close()
         agent.init_features_from_views(views)
