@@ -115,7 +115,7 @@ def classify_nearest(pbs: np.ndarray, references: Mapping[str, np.ndarray]) -> l
 
 def imagery_distances(
     network, pbs: np.ndarray, first_inputs: np.ndarray, reference_pbs: np.ndarray,
-    reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH,
+    reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N, K) distances between what `network` (an agent.rnnpb.RNNPB) imagines for each PB and for
     each reference PB: the root of the summed squared difference of the closed-loop series
@@ -124,6 +124,8 @@ def imagery_distances(
     pbs (N, B) with first_inputs (N, I): each trial's recognised PB and its own first sample;
     reference_pbs (K, B) with reference_first_inputs (K, I): a category's PB (stored prototype PB or
     centroid) and the first sample of that category's series.
+    weights (length - 1, I), optional: each squared difference is multiplied by the weight of its
+    sample and channel before summing (see imagery_weights); None = all 1.
     """
     pbs, refs = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.atleast_2d(np.asarray(reference_pbs, dtype=np.float64))
     firsts = np.atleast_2d(np.asarray(first_inputs, dtype=np.float64))
@@ -134,19 +136,49 @@ def imagery_distances(
         raise ValueError("length must be >= 2 (a first sample and one imagined sample)")
     imagined = network.generate(pbs, length, firsts)[:, 1:]  # (N, length - 1, I)
     expected = network.generate(refs, length, ref_firsts)[:, 1:]  # (K, length - 1, I)
-    return np.sqrt(((imagined[:, None] - expected[None]) ** 2).sum(axis=(2, 3)))
+    w = np.ones(imagined.shape[1:]) if weights is None else check_imagery_weights(weights, imagined.shape[1:])
+    return np.sqrt(((imagined[:, None] - expected[None]) ** 2 * w).sum(axis=(2, 3)))
+
+
+def check_imagery_weights(weights, shape: tuple[int, ...]) -> np.ndarray:
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != tuple(shape) or not np.all(np.isfinite(w)) or not np.all(w > 0):
+        raise ValueError(f"imagery weights must be positive and finite with shape {tuple(shape)}, got {w.shape}")
+    return w
+
+
+def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
+                    length: int = SERIES_LENGTH, floor: float = 1e-6) -> np.ndarray:
+    """(length - 1, I) inverse variance of the imagined series around their category's mean, per
+    sample and channel (beyond the thesis). Each trial's series is imagined from its recognised
+    PB (closed-loop generation from its first sample); the variance, pooled over categories, is
+    how much the imagination of one category scatters at that sample, so weighting the imagery
+    distance by its inverse (a diagonal Mahalanobis distance) lets the few samples that tell the
+    shapes apart (vision is 3x less noisy than proprioception, and some of its samples 3x less
+    than others) count for what they are worth. `floor` keeps a sample that never varies finite.
+    Normalised to mean 1, so that the distances stay on the scale of the unweighted ones.
+    """
+    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
+    if len(pbs) != len(labels) or len(pbs) < 2:
+        raise ValueError("need one label per PB, and at least two PBs")
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    residual = imagined.copy()
+    for label in np.unique(labels):
+        residual[labels == label] -= imagined[labels == label].mean(axis=0)
+    inverse = 1.0 / (residual.var(axis=0) + floor)
+    return inverse / inverse.mean()
 
 
 def classify_by_imagery(
     network, pbs: np.ndarray, first_inputs: np.ndarray, references: Mapping[str, np.ndarray],
-    reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH,
+    reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
 ) -> list[str]:
-    """Label of each PB by the smallest imagery distance (see imagery_distances) to a reference."""
+    """Label of each PB by the smallest (weighted) imagery distance (see imagery_distances) to a reference."""
     if not references or set(references) != set(reference_first_inputs):
         raise ValueError("references and reference_first_inputs need the same, non-empty labels")
     labels = list(references)
     d = imagery_distances(network, pbs, first_inputs, np.stack([references[k] for k in labels]),
-                          np.stack([reference_first_inputs[k] for k in labels]), length)
+                          np.stack([reference_first_inputs[k] for k in labels]), length, weights)
     return [labels[k] for k in np.argmin(d, axis=1)]
 
 
@@ -252,11 +284,12 @@ class BrickClassifier:
 
     With config.distance == "imagery" the labels come from imagery_distances; each reference then
     needs a first sample: `reference_first_inputs` (K, 2), by default the network's stored first
-    samples (when the references are the stored prototypes' PBs, in the stored order).
+    samples (when the references are the stored prototypes' PBs, in the stored order), and
+    optionally `imagery_weights` (series_length - 1, 2) from imagery_weights (default all 1).
     """
 
     def __init__(self, network, references: Mapping[str, np.ndarray], config: ClassifierConfig | None = None,
-                 reference_first_inputs: np.ndarray | None = None):
+                 reference_first_inputs: np.ndarray | None = None, imagery_weights: np.ndarray | None = None):
         if not references:
             raise ValueError("the classifier needs at least one reference PB")
         self.network = network
@@ -266,6 +299,9 @@ class BrickClassifier:
         if self.reference_pbs.shape[1] != network.config.n_pb:
             raise ValueError(f"reference PBs have {self.reference_pbs.shape[1]} values, the network {network.config.n_pb}")
         self._reference_first_inputs = reference_first_inputs
+        weight_shape = (self.config.series_length - 1, N_MODALITIES)
+        self.imagery_weights = (np.ones(weight_shape) if imagery_weights is None
+                                else check_imagery_weights(imagery_weights, weight_shape).copy())
         if self.config.distance == "imagery" and (reference_first_inputs is not None or len(network.stored_first_inputs)):
             self.reference_first_inputs  # noqa: B018  (fail now, not at the first sample; an untrained
             #                              network, about to be loaded, is checked when it is used)
@@ -320,6 +356,7 @@ class BrickClassifier:
     def state_dict(self) -> StateDict:
         state = {f"rnnpb.{k}": v for k, v in self.network.state_dict().items()}
         state["reference_pbs"] = self.reference_pbs.copy()
+        state["imagery_weights"] = self.imagery_weights.copy()
         return state
 
     def load_state_dict(self, state: StateDict) -> None:
@@ -327,8 +364,12 @@ class BrickClassifier:
         if "reference_pbs" not in state:
             raise ValueError("state keys differ: missing ['reference_pbs']")
         check_state_dict({"reference_pbs": self.reference_pbs}, {"reference_pbs": state["reference_pbs"]})
+        weights = state.get("imagery_weights")  # absent in files from before the weights: all 1
+        weights = (np.ones(self.imagery_weights.shape) if weights is None
+                   else check_imagery_weights(weights, self.imagery_weights.shape))
         self.network.load_state_dict(net_state)
         self.reference_pbs = np.array(state["reference_pbs"], dtype=np.float64)
+        self.imagery_weights = np.array(weights, dtype=np.float64)
 
     def hyperparameters(self) -> dict[str, Any]:
         return {"classifier": asdict(self.config), "labels": list(self.labels), "rnnpb": self.network.hyperparameters()}
@@ -348,7 +389,7 @@ class BrickClassifier:
             pb, steps, converged = batch.pb[0], int(batch.steps[0]), bool(batch.converged[0])
         if self.config.distance == "imagery":
             d = imagery_distances(self.network, pb[None], series[:1], self.reference_pbs, self.reference_first_inputs,
-                                  self.config.series_length)[0]
+                                  self.config.series_length, self.imagery_weights)[0]
             distances = {k: float(v) for k, v in zip(self.labels, d)}
             label = min(distances, key=distances.get)
         else:

@@ -215,3 +215,52 @@ def test_classifier_with_the_imagery_distance(tiny):
                             reference_first_inputs=np.zeros((2, 2)))
     with pytest.raises(ValueError, match="distance"):
         cat.ClassifierConfig(distance="cosine")
+
+
+def test_imagery_weights_are_the_inverse_spread_of_the_imagined_series(tiny):
+    classifier, sequences, labels = tiny
+    net = classifier.network
+    rng = np.random.default_rng(3)
+    trials = np.concatenate([sequences + 0.02 * rng.standard_normal(sequences.shape) for _ in range(4)])
+    names = labels * 4
+    pbs, firsts = net.recognize_many(trials).pb, trials[:, 0]
+    weights = cat.imagery_weights(net, pbs, firsts, names)
+    assert weights.shape == (13, 2) and weights.mean() == pytest.approx(1.0) and np.all(weights > 0)
+    # by hand: variance of each imagined series around its label's mean imagined series
+    imagined = net.generate(pbs, 14, firsts)[:, 1:]
+    means = {k: imagined[np.asarray(names) == k].mean(axis=0) for k in labels}
+    residual = imagined - np.stack([means[k] for k in names])
+    inverse = 1 / (residual.var(axis=0) + 1e-6)
+    np.testing.assert_allclose(weights, inverse / inverse.mean())
+    # the weighted distance multiplies each squared difference by its weight
+    ref_pbs = np.stack([classifier.references[k] for k in labels])
+    d = cat.imagery_distances(net, pbs[:2], firsts[:2], ref_pbs, sequences[:, 0], weights=weights)
+    a, b = net.generate(pbs[1], 14, firsts[1]), net.generate(ref_pbs[2], 14, sequences[2, 0])
+    assert d[1, 2] == pytest.approx(np.sqrt(np.sum((a[1:] - b[1:]) ** 2 * weights)))
+    with pytest.raises(ValueError, match="imagery weights"):
+        cat.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], weights=np.ones((14, 2)))
+    with pytest.raises(ValueError, match="imagery weights"):
+        cat.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], weights=-weights)
+    with pytest.raises(ValueError, match="one label per PB"):
+        cat.imagery_weights(net, pbs, firsts, names[:-1])
+
+
+def test_classifier_keeps_its_imagery_weights_in_its_state(tiny):
+    classifier, sequences, labels = tiny
+    weights = np.linspace(0.5, 1.5, 26).reshape(13, 2)
+    weighted = cat.BrickClassifier(classifier.network, classifier.references, cat.ClassifierConfig(distance="imagery"),
+                                   imagery_weights=weights)
+    answer = weighted.classify(sequences[1])
+    expected = cat.imagery_distances(classifier.network, np.asarray(answer["pb"])[None], sequences[1][:1],
+                                     weighted.reference_pbs, weighted.reference_first_inputs, weights=weights)[0]
+    np.testing.assert_allclose([answer["distances"][k] for k in labels], expected)
+    state = weighted.state_dict()
+    fresh = cat.BrickClassifier(classifier.network, classifier.references, cat.ClassifierConfig(distance="imagery"))
+    np.testing.assert_array_equal(fresh.imagery_weights, np.ones((13, 2)))
+    fresh.load_state_dict(state)
+    np.testing.assert_array_equal(fresh.imagery_weights, weights)
+    del state["imagery_weights"]  # a file from before the weights: all 1
+    fresh.load_state_dict(state)
+    np.testing.assert_array_equal(fresh.imagery_weights, np.ones((13, 2)))
+    with pytest.raises(ValueError, match="imagery weights"):
+        cat.BrickClassifier(classifier.network, classifier.references, imagery_weights=np.ones((3, 2)))
