@@ -42,6 +42,8 @@ import typer
 from .categorize_dataset import (  # noqa: F401  (re-exported: the data set lives next door)
     DATASET_FORMAT, DEFAULT_DATASET, _dataset, load_dataset, record_dataset, save_dataset,
 )
+from .categorize_rules import _closed_loop_twin, _denoise, _denoise_scores, _errors, _mse, _wrong  # noqa: F401
+
 EXP2_TRAINED = ("light-circle", "heavy-triangle")
 NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
@@ -91,42 +93,10 @@ def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return batch.pb, batch.steps, batch.converged, time.perf_counter() - start
 
 
-def _denoise(net, pbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ch. 6 de-noising, batched: RNNPB.denoise for series already recognised (their PBs given):
-    the nearest stored PB, and the stored series regenerated from it in closed loop."""
-    index = np.argmin(np.linalg.norm(pbs[:, None, :] - net.stored_pb[None], axis=-1), axis=1)
-    clean = net.generate(net.stored_pb[index], 14, net.stored_first_inputs[index])
-    return index, clean
-
-
-def _closed_loop_twin(net):
-    """The same trained network, recognising in closed loop (agent/rnnpb/recognition.py)."""
-    from dataclasses import replace
-
-    from agent.rnnpb import RNNPB
-
-    twin = RNNPB(replace(net.config, recognition_closed_loop=True))
-    twin.load_state_dict(net.state_dict())
-    return twin
-
-
-def _errors(predictions: dict[str, dict[str, list[str]]], true) -> dict[str, dict[str, float]]:
-    from agent.categorize import error_rate
-
-    return {mode: {rule: error_rate(p, true) for rule, p in rules.items()} for mode, rules in predictions.items()}
-
-
-def _wrong(predicted, true) -> list[dict[str, Any]]:
-    return [{"trial": i, "true": str(t), "predicted": p} for i, (p, t) in enumerate(zip(predicted, true)) if p != t]
-
-
-def _mse(a, b) -> float:
-    return float(np.mean((np.asarray(a) - np.asarray(b)) ** 2))
-
-
-def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
+def run_exp1(data, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None) -> dict[str, Any]:
     from agent.categorize import (
         BrickClassifier, ClassifierConfig, baseline_predictions, classify_by_imagery, classify_nearest, error_rate,
+        imagery_weights,
     )
     from services.experiments import categorize_figures as figs
     from services.tasks.categorization import save_classifier
@@ -140,8 +110,11 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     # Beyond the thesis: recognition in closed loop, and the imagery distance (agent/categorize.py)
     cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
     firsts, stored_firsts = data["series"][:, 0], dict(zip(labels, net.stored_first_inputs))
+    weights = {mode: imagery_weights(net, p, firsts, data["labels"]) for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     predictions = {mode: {"pb_distance": classify_nearest(p, references),
-                          "imagery": classify_by_imagery(net, p, firsts, references, stored_firsts)}
+                          "imagery": classify_by_imagery(net, p, firsts, references, stored_firsts),
+                          "imagery_weighted": classify_by_imagery(net, p, firsts, references, stored_firsts,
+                                                                  weights=weights[mode])}
                    for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     baselines = baseline_predictions(protos, labels, data["series"], seed)
     # Fig. 5.13: the prototypes fed one after the other, PB carried over (continuous recognition)
@@ -150,18 +123,27 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     # Ch. 6: de-noising of every single trial, imagery of every label
     denoised_index, denoised = _denoise(net, pbs)
     proto_of = {k: protos[i] for i, k in enumerate(labels)}
+    denoising = {f"{mode}_{rule}": _denoise_scores(net, p, data["series"], data["labels"], rule, labels, proto_of)
+                 for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)) for rule in ("pb", "imagery")}
     imagery = {k: net.imagine(references[k], 14) for k in labels}
     star = labels.index("heavy-star")
     retrieved = net.retrieve(star, 14)
     # The task kind's classifier file uses ours: closed-loop recognition, imagery distance
-    save_classifier(out / "categorize-classifier.safetensors",
-                    BrickClassifier(_closed_loop_twin(net), references, ClassifierConfig(distance="imagery")))
+    ours = BrickClassifier(_closed_loop_twin(net), references, ClassifierConfig(distance="imagery"),
+                           imagery_weights=weights["closed_loop"])
+    save_classifier(out / "categorize-classifier.safetensors", ours)
+    shipped = None
+    if save_classifier_path is not None:  # the slim file a task loads by default (services/tasks/models/)
+        from .categorize_classifier import save_default_classifier
+
+        shipped = save_default_classifier(ours, save_classifier_path, data, seed, training["summary"],
+                                          dict(zip(labels, protos)))
     wrong = [i for i, (p, t) in enumerate(zip(predicted, data["labels"])) if p != t]
     figs.pb_space(out / "categorize-exp1-pb-space.png", "Exp. 1: all eight prototypes trained (Fig. 5.11)",
                   pbs, data["labels"], predicted, references)
     figs.pb_space(out / "categorize-exp1-pb-space-closed-loop.png",
-                  "Exp. 1, closed-loop recognition, labels by imagery distance", cl_pbs, data["labels"],
-                  predictions["closed_loop"]["imagery"], references)
+                  "Exp. 1, closed-loop recognition, labels by weighted imagery distance", cl_pbs, data["labels"],
+                  predictions["closed_loop"]["imagery_weighted"], references)
     figs.retrieval(out / "categorize-exp1-retrieval.png", "Retrieval of the heavy star (Fig. 5.12 left)",
                    protos[star], retrieved)
     figs.recognition(out / "categorize-exp1-recognition.png", labels, continuous)
@@ -170,8 +152,11 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "experiment": 1, "n_trials": len(predicted), "labels": labels, "training": training["summary"],
         "error_rate": error_rate(predicted, data["labels"]),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], data["labels"]),
+        "ours_error_rate": error_rate(predictions["closed_loop"]["imagery_weighted"], data["labels"]),
         "methods": _errors(predictions, data["labels"]),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], data["labels"]),
+        "ours_misclassified": _wrong(predictions["closed_loop"]["imagery_weighted"], data["labels"]),
+        "imagery_weights_closed_loop": weights["closed_loop"].tolist(),
         "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
         "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
         "closed_loop_trial_pbs": cl_pbs.tolist(),
@@ -187,9 +172,12 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "denoise_accuracy": float(np.mean([labels[i] == t for i, t in zip(denoised_index, data["labels"])])),
         "denoise_mse_noisy": float(np.mean([_mse(s, proto_of[t]) for s, t in zip(data["series"], data["labels"])])),
         "denoise_mse_clean": float(np.mean([_mse(c, proto_of[t]) for c, t in zip(denoised, data["labels"])])),
+        "denoising": denoising,
         "trial_pbs": pbs.tolist(), "trial_labels": data["labels"].tolist(), "predicted": predicted,
         "thesis": {"error_rate": 0.05, "mlp_error_rate": 0.468, "svc_error_rate": 0.0},
+        "saved_classifier": shipped,
     }
+
 
 
 def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = True):
@@ -209,7 +197,7 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
 
 
 def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import centroids, classify_by_imagery, classify_nearest, error_rate
+    from agent.categorize import centroids, classify_by_imagery, classify_nearest, error_rate, imagery_weights
     from services.experiments import categorize_figures as figs
 
     net, training, labels, protos = _exp2_network(data, seed, max_epochs, out)
@@ -222,11 +210,13 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
 
     def label(subject: np.ndarray, subject_firsts: np.ndarray, p: np.ndarray, keep: np.ndarray) -> dict[str, list[str]]:
-        """Both rules against the centroids (and mean first samples) of the trials in `keep`."""
+        """The rules against the centroids (and mean first samples, imagery weights) of the trials in `keep`."""
         centres = centroids(p[keep], true[keep])
         starts = {k: firsts[keep & (true == k)].mean(axis=0) for k in centres}
+        weights = imagery_weights(net, p[keep], firsts[keep], true[keep])
         return {"pb_distance": classify_nearest(subject, centres),
-                "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts)}
+                "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts),
+                "imagery_weighted": classify_by_imagery(net, subject, subject_firsts, centres, starts, weights=weights)}
 
     predictions, loo_predictions = {}, {}
     for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)):
@@ -243,8 +233,8 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
                   "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
                   pbs, true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  "Exp. 2, closed-loop recognition, labels by imagery distance", cl_pbs, true,
-                  predictions["closed_loop"]["imagery"], dict(zip(EXP2_TRAINED, net.stored_pb)),
+                  "Exp. 2, closed-loop recognition, labels by weighted imagery distance", cl_pbs, true,
+                  predictions["closed_loop"]["imagery_weighted"], dict(zip(EXP2_TRAINED, net.stored_pb)),
                   centres=centroids(cl_pbs, true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    "Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)", protos[star], generated)
@@ -256,8 +246,10 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "error_rate": error_rate(predicted, true),
         "leave_one_out_error_rate": error_rate(loo, true),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
+        "ours_error_rate": error_rate(predictions["closed_loop"]["imagery_weighted"], true),
         "methods": _errors(predictions, true), "methods_leave_one_out": _errors(loo_predictions, true),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
+        "ours_misclassified": _wrong(predictions["closed_loop"]["imagery_weighted"], true),
         "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
         "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
         "closed_loop_trial_pbs": cl_pbs.tolist(),
@@ -281,6 +273,7 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
     rng = np.random.default_rng(seed)
     clean = {k: protos[labels.index(k)] for k in EXP2_TRAINED}
     refs = dict(zip(EXP2_TRAINED, net.stored_pb))
+    closed = _closed_loop_twin(net)
     conditions: dict[str, Any] = {}
     for condition, channels in (("vision", [0]), ("both", [0, 1])):
         levels = []
@@ -294,6 +287,7 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
                     names.append(name)
             noisy = np.stack(noisy)
             pbs = net.recognize_many(noisy).pb
+            cl_pbs = closed.recognize_many(noisy).pb
             y = np.array([EXP2_TRAINED.index(n) for n in names])
             separable = SVC(kernel="linear", C=1e6).fit(pbs, y).score(pbs, y)
             nearest = np.mean(np.array(classify_nearest(pbs, refs)) == np.array(names))
@@ -305,6 +299,8 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
                 "denoise_accuracy": float(np.mean([EXP2_TRAINED[i] == n for i, n in zip(denoised_index, names)])),
                 "mse_noisy": float(np.mean([_mse(s, clean[n]) for s, n in zip(noisy, names)])),
                 "mse_denoised": float(np.mean([_mse(c, clean[n]) for c, n in zip(denoised, names)])),
+                "denoising": {f"{mode}_{rule}": _denoise_scores(net, p, noisy, names, rule, list(EXP2_TRAINED), clean)
+                              for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)) for rule in ("pb", "imagery")},
             })
         conditions[condition] = levels
         figure = "5.15" if condition == "vision" else "5.16"
@@ -316,19 +312,23 @@ def run_exp3(data, seed: int, max_epochs: int, out: Path, repeats: int = 20) -> 
 
 
 def run(exp: int, dataset: Path, seed: int, max_epochs: int, out: Path, echo=print,
-        noise_repeats: int = 20) -> dict[str, Any]:
+        noise_repeats: int = 20, save_classifier_path: Path | None = None) -> dict[str, Any]:
     import torch  # noqa: F401  (sklearn/torch threads: keep to one core on the shared machine)
 
     torch.set_num_threads(1)
     if exp not in (1, 2, 3):
         raise ValueError("--exp must be 1, 2 or 3")
+    if save_classifier_path is not None and exp != 1:
+        raise ValueError("--save-classifier needs --exp 1 (the classifier is the Exp. 1 network)")
     out.mkdir(parents=True, exist_ok=True)
     data = _dataset(dataset, seed, echo)
     start = time.perf_counter()
     if exp == 3:
         result = run_exp3(data, seed, max_epochs, out, repeats=noise_repeats)
+    elif exp == 1:
+        result = run_exp1(data, seed, max_epochs, out, save_classifier_path)
     else:
-        result = (run_exp1 if exp == 1 else run_exp2)(data, seed, max_epochs, out)
+        result = run_exp2(data, seed, max_epochs, out)
     result.update({"seed": seed, "dataset": str(dataset), "dataset_meta": data["meta"], "rnnpb_settings": RNNPB_SETTINGS,
                    "wall_seconds": time.perf_counter() - start})
     path = out / f"categorize-exp{exp}.json"
@@ -356,14 +356,16 @@ def register(groups) -> None:
         exp: int = typer.Option(..., "--exp", help="1: all prototypes, 2: two prototypes, 3: noise"),
         dataset: Path = typer.Option(DEFAULT_DATASET, help="brick data set (recorded if missing)"),
         seed: int = typer.Option(0),
-        max_epochs: int = typer.Option(100_000, help="cap on RNNPB storage epochs"),
+        max_epochs: int = typer.Option(300_000, help="cap on RNNPB storage epochs"),
         out: Path = typer.Option(Path("results")),
         noise_repeats: int = typer.Option(20, help="Exp. 3: noisy series per prototype and level"),
+        save_classifier: Path = typer.Option(None, help="Exp. 1: also write the slim classifier file (+ JSON) "
+                                             "that a categorization task loads by default"),
     ) -> None:
         """Categorize bricks with the RNNPB (thesis Sec. 5.4.2-5.4.4)."""
-        result = run(exp, dataset, seed, max_epochs, out, typer.echo, noise_repeats)
-        keys = ("error_rate", "closed_loop_imagery_error_rate", "mlp_error_rate", "svc_error_rate",
-                "leave_one_out_error_rate", "methods", "methods_leave_one_out")
+        result = run(exp, dataset, seed, max_epochs, out, typer.echo, noise_repeats, save_classifier)
+        keys = ("error_rate", "ours_error_rate", "closed_loop_imagery_error_rate", "mlp_error_rate", "svc_error_rate",
+                "leave_one_out_error_rate", "methods", "methods_leave_one_out", "saved_classifier")
         summary = {k: result[k] for k in keys if k in result}
         for condition, levels in result.get("conditions", {}).items():
             summary[f"{condition}_linear_separability"] = [lv["linear_separability"] for lv in levels]

@@ -11,15 +11,20 @@ prototypes) recognises online, after every sample, as the stream arrives; the mo
 carries nothing the world needs (action 0: the sequence is fixed).
 
 Where the classifier comes from (`make_learner`):
-* `params["model"]`: a classifier file written by `enact experiment categorize --exp 1`
-  (`results/categorize-classifier.safetensors`: RNNPB trained on the prototypes of 80 trials);
-* otherwise it is built at creation, in about 2-4 s on the 2-core dev VM (the control plane
-  waits 5 s for an agent): the RNNPB stores the eight noise-free prototypes shipped in this module
-  (`NOISE_FREE_VISION` per shape, `NOISE_FREE_PROPRIO` per weight: without noise a shape's view
-  does not depend on the weight, nor the shoulder load on the shape) for `prototype_epochs`
-  epochs (default 1500; it does not reach the thesis's 1e-6 in that time, which costs accuracy:
-  17.5 % error on the 80 recorded trials with the thesis's rule). The seed seeds the network.
-  The Exp. 1 file uses closed-loop recognition and the imagery distance (docs/bricks.md): 2.5 %.
+* by default (no `params["model"]`): the shipped file `services/tasks/models/brick-classifier.safetensors`
+  (package data; ~8 KB, with a JSON sidecar saying how it was made and what it measured): the
+  Exp. 1 network (RNNPB stored the prototypes of the 80 recorded trials to MSE 1e-6) with ours,
+  closed-loop recognition and the imagery distance (docs/bricks.md); its error on the 80 trials
+  is in docs/results.md. Remake it with DEFAULT_MODEL_COMMAND. A missing or damaged file is a
+  ValueError that says so (the task is refused), not a silent fallback;
+* `params["model"]` = a path: a classifier file written by `enact experiment categorize --exp 1`
+  (`results/categorize-classifier.safetensors`, full state) or `--save-classifier PATH` (slim);
+* `params["model"] = "quick"`: built at creation, in about 1-4 s on the 2-core dev VM: the RNNPB
+  stores the eight noise-free prototypes shipped in this module (`NOISE_FREE_VISION` per shape,
+  `NOISE_FREE_PROPRIO` per weight: without noise a shape's view does not depend on the weight,
+  nor the shoulder load on the shape) for `prototype_epochs` epochs (default 1500; it does not
+  reach the thesis's 1e-6 in that time: 17.5 % error on the 80 recorded trials with the thesis's
+  rule). The seed seeds the network.
 
 POST /classify (`classify`): `{"series": [[14 vision], [14 proprio]]}` is recognised independently
 (from PB = 0); `{"robot_id": ...}` answers the latest online recognition of that robot's trial.
@@ -29,6 +34,7 @@ Both answer `{"label", "pb", "distances": {label: d}, "recognition_steps", ...}`
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -38,6 +44,11 @@ from services.tasks.base import StreamSpec, TaskKind, known_params
 _ALLOWED = ("brick", "model", "online", "prototype_epochs")
 DEFAULT_PROTOTYPE_EPOCHS = 1500
 CLASSIFIER_FORMAT = "enact-brick-classifier-v1"
+# The classifier a task gets without params.model: shipped as package data (pyproject.toml).
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "brick-classifier.safetensors"
+DEFAULT_MODEL_COMMAND = ("enact experiment categorize --exp 1 --seed 0 "
+                         "--save-classifier services/tasks/models/brick-classifier.safetensors")
+QUICK_MODEL = "quick"  # params.model = "quick": train on the noise-free prototypes at creation
 
 
 def _labels() -> tuple[str, ...]:
@@ -67,24 +78,43 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
 # ------------------------------------------------------------------------------- classifier files
 
 
-def save_classifier(path, classifier) -> None:
-    """Write a BrickClassifier (weights, stored PBs, reference PBs, labels, config) to safetensors."""
+# What a slim file (the shipped default) keeps: what recognition and classification read. The rest
+# of the state (the Rprop memory, the continuous-recognition PB, the RNG) starts fresh on loading.
+SLIM_KEYS = ("rnnpb.params", "rnnpb.stored_rho", "rnnpb.stored_first_inputs", "reference_pbs", "imagery_weights")
+
+
+def save_classifier(path, classifier, slim: bool = False, provenance: Mapping[str, Any] | None = None) -> None:
+    """Write a BrickClassifier (weights, stored PBs, reference PBs, labels, config) to safetensors.
+
+    slim=True keeps only SLIM_KEYS (about 6 KB instead of 26 KB) and also writes `provenance`
+    (how the file was made, what it measured) as JSON next to it, `<path without suffix>.json`.
+    """
     from dataclasses import asdict
+    from pathlib import Path
 
     from safetensors.numpy import save_file
 
     state = {k: np.ascontiguousarray(v) for k, v in classifier.state_dict().items()}
+    if slim:
+        state = {k: state[k] for k in SLIM_KEYS}
     meta = {
         "format": CLASSIFIER_FORMAT,
         "labels": json.dumps(list(classifier.labels)),
         "rnnpb_config": json.dumps(classifier.network.config.to_dict()),
         "classifier_config": json.dumps(asdict(classifier.config)),
+        "slim": json.dumps(slim),
     }
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_file(state, str(path), metadata=meta)
+    if slim:
+        Path(path).with_suffix(".json").write_text(json.dumps(
+            {"format": CLASSIFIER_FORMAT, "file": Path(path).name, "labels": list(classifier.labels),
+             "classifier_config": asdict(classifier.config), "rnnpb_config": classifier.network.config.to_dict(),
+             **dict(provenance or {})}, indent=1) + "\n")
 
 
 def load_classifier(path, online: bool = True):
-    """Inverse of save_classifier; raises ValueError for a file that is not a classifier."""
+    """Inverse of save_classifier; raises ValueError for a missing file or one that is not a classifier."""
     from safetensors import safe_open
     from safetensors.numpy import load_file
 
@@ -96,18 +126,26 @@ def load_classifier(path, online: bool = True):
             meta = handle.metadata() or {}
         state = load_file(str(path))
     except FileNotFoundError:
-        raise ValueError(f"no classifier file at {path!r}") from None
+        raise ValueError(f"no classifier file at {str(path)!r}") from None
     except Exception as exc:  # safetensors raises its own error types for corrupt files
-        raise ValueError(f"{path!r} is not a safetensors file: {exc}") from None
+        raise ValueError(f"{str(path)!r} is not a safetensors file: {exc}") from None
     if meta.get("format") != CLASSIFIER_FORMAT:
-        raise ValueError(f"{path!r} is not a brick classifier (format {meta.get('format')!r})")
-    config = RNNPBConfig(**json.loads(meta["rnnpb_config"]))
-    labels = json.loads(meta["labels"])
-    network = RNNPB(config, seed=0)
-    references = {k: np.zeros(config.n_pb) for k in labels}
-    saved = json.loads(meta.get("classifier_config", "{}"))  # files before the follow-up: thesis rule
-    classifier = BrickClassifier(network, references, ClassifierConfig(**{**saved, "online": online}))
-    classifier.load_state_dict(state)
+        raise ValueError(f"{str(path)!r} is not a brick classifier (format {meta.get('format')!r})")
+    try:
+        config = RNNPBConfig(**json.loads(meta["rnnpb_config"]))
+        labels = json.loads(meta["labels"])
+        saved = json.loads(meta.get("classifier_config", "{}"))  # files before the follow-up: thesis rule
+        network = RNNPB(config, seed=0)
+        references = {k: np.zeros(config.n_pb) for k in labels}
+        classifier = BrickClassifier(network, references, ClassifierConfig(**{**saved, "online": online}))
+        if json.loads(meta.get("slim", "false")):
+            missing = sorted(set(SLIM_KEYS) - set(state))
+            if missing:
+                raise ValueError(f"missing {missing}")
+            state = {**classifier.state_dict(), **state}  # fresh optimizer / recognition state
+        classifier.load_state_dict(state)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{str(path)!r} is a damaged brick classifier file: {exc}") from None
     return classifier
 
 
@@ -163,9 +201,17 @@ def quick_classifier(seed: int, epochs: int = DEFAULT_PROTOTYPE_EPOCHS, online: 
 
 def make_learner(params: Mapping[str, Any], seed: int):
     online = params.get("online", True)
-    if params.get("model"):
-        return load_classifier(params["model"], online=online)
-    return quick_classifier(seed, params.get("prototype_epochs", DEFAULT_PROTOTYPE_EPOCHS), online=online)
+    model = params.get("model")
+    if model == QUICK_MODEL:
+        return quick_classifier(seed, params.get("prototype_epochs", DEFAULT_PROTOTYPE_EPOCHS), online=online)
+    if model is None:
+        try:
+            return load_classifier(DEFAULT_MODEL, online=online)
+        except ValueError as exc:
+            raise ValueError(f"the default brick classifier cannot be loaded ({exc}); regenerate it with "
+                             f"`{DEFAULT_MODEL_COMMAND}`, give params.model (a classifier file), or "
+                             f"params.model = {QUICK_MODEL!r} for the quick one (17.5 % error)") from None
+    return load_classifier(model, online=online)
 
 
 # ------------------------------------------------------------------------------- robot side

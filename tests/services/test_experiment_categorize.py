@@ -25,7 +25,8 @@ def recorded(tmp_path_factory):
     fast = replace(TrialConfig(), move_seconds=0.25, pause_seconds=0.25, settle_seconds=0.2)
     exp.save_dataset(dataset, exp.record_dataset(trials_per_category=1, seed=0, config=fast))
     out = root / "results"
-    results = {k: exp.run(k, dataset, seed=0, max_epochs=150, out=out, echo=lambda *_: None, noise_repeats=2)
+    results = {k: exp.run(k, dataset, seed=0, max_epochs=150, out=out, echo=lambda *_: None, noise_repeats=2,
+                          save_classifier_path=out / "slim" / "brick.safetensors" if k == 1 else None)
                for k in (1, 2, 3)}
     return dataset, out, results
 
@@ -67,9 +68,10 @@ def test_experiments_write_json_and_figures(recorded):
     assert two["trained"] == ["light-circle", "heavy-triangle"] and 0.0 <= two["error_rate"] <= 1.0
     for result in (one, two):  # both recognition modes x both distances; the headline entries agree
         assert set(result["methods"]) == {"open_loop", "closed_loop"}
-        assert all(set(rules) == {"pb_distance", "imagery"} for rules in result["methods"].values())
+        assert all(set(rules) == {"pb_distance", "imagery", "imagery_weighted"} for rules in result["methods"].values())
         assert result["methods"]["open_loop"]["pb_distance"] == result["error_rate"]
         assert result["methods"]["closed_loop"]["imagery"] == result["closed_loop_imagery_error_rate"]
+        assert result["methods"]["closed_loop"]["imagery_weighted"] == result["ours_error_rate"]
         assert len(result["closed_loop_trial_pbs"]) == 8
     assert set(two["methods_leave_one_out"]) == {"open_loop", "closed_loop"}
     three = json.loads((out / "categorize-exp3.json").read_text())
@@ -101,18 +103,95 @@ def test_saved_classifier_loads_and_refuses_bad_series(recorded):
     assert KIND.check_params({})["brick"] is None
 
 
-def test_default_learner_uses_the_shipped_noise_free_prototypes():
+def test_quick_learner_uses_the_shipped_noise_free_prototypes():
     from services.tasks.categorization import KIND, noise_free_prototypes
 
     shipped, recorded = noise_free_prototypes(), noise_free_prototypes(record=True)
     for label in shipped:
         np.testing.assert_allclose(shipped[label], recorded[label], atol=2e-3, err_msg=label)
-    learner = KIND.make_learner(KIND.check_params({"prototype_epochs": 200}), 0)
+    learner = KIND.make_learner(KIND.check_params({"model": "quick", "prototype_epochs": 200}), 0)
     assert len(learner.labels) == 8
     learner.begin_episode(np.zeros(2))
     for sample in shipped["heavy-rectangle"][:3]:
         assert learner.step(0.0, sample, False, False) == 0
     assert learner.latest["samples"] == 3 and not learner.latest["complete"]
+
+
+def test_slim_classifier_file_classifies_like_the_full_one(recorded, tmp_path):
+    from services.experiments.categorize import load_dataset
+    from services.tasks.categorization import load_classifier
+
+    dataset, out, results = recorded
+    slim_path = out / "slim" / "brick.safetensors"
+    full, slim = load_classifier(out / "categorize-classifier.safetensors"), load_classifier(slim_path)
+    assert slim_path.stat().st_size < 8_000 < (out / "categorize-classifier.safetensors").stat().st_size
+    for series in load_dataset(dataset)["series"]:
+        a, b = full.classify(series), slim.classify(series)
+        assert a["label"] == b["label"] and a["pb"] == pytest.approx(b["pb"], abs=1e-12)
+    sidecar = json.loads(slim_path.with_suffix(".json").read_text())
+    assert sidecar["measured_on_dataset"] == results[1]["saved_classifier"] and sidecar["network_seed"] == 0
+    assert "--save-classifier" in sidecar["command"] and len(sidecar["prototypes"]) == 8
+    with pytest.raises(ValueError, match="--exp 1"):
+        from services.experiments import categorize as exp
+
+        exp.run(2, dataset, seed=0, max_epochs=1, out=tmp_path, echo=lambda *_: None, save_classifier_path=slim_path)
+
+
+def test_default_learner_is_the_shipped_classifier_and_labels_its_prototypes():
+    from services.tasks.categorization import DEFAULT_MODEL, KIND, noise_free_prototypes
+
+    sidecar = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+    assert DEFAULT_MODEL.stat().st_size < 10_000 and sidecar["measured_on_dataset"]["n_trials"] == 80
+    learner = KIND.make_learner(KIND.check_params({}), 0)
+    assert learner.config.distance == "imagery" and learner.network.config.recognition_closed_loop
+    assert not np.allclose(learner.imagery_weights, 1.0)  # the weighted imagery distance
+    for label, prototype in sidecar["prototypes"].items():  # the prototypes it stored (80 recorded trials)
+        assert learner.classify(np.asarray(prototype))["label"] == label
+    for label, prototype in noise_free_prototypes().items():  # the simulator's noise-free bricks
+        assert learner.classify(prototype)["label"] == label
+    learner.begin_episode(np.zeros(2))  # and it recognises online
+    for sample in noise_free_prototypes()["light-star"]:
+        learner.step(0.0, sample, False, False)
+    assert learner.latest["complete"] and learner.latest["label"] == "light-star"
+
+
+def test_missing_or_damaged_default_classifier_gives_a_clear_error(tmp_path, monkeypatch):
+    from safetensors.numpy import save_file
+
+    from services.tasks import categorization
+    from services.tasks.categorization import DEFAULT_MODEL, KIND, load_classifier
+
+    monkeypatch.setattr(categorization, "DEFAULT_MODEL", tmp_path / "missing.safetensors")
+    with pytest.raises(ValueError, match="default brick classifier cannot be loaded.*no classifier file.*--save-classifier"):
+        KIND.make_learner(KIND.check_params({}), 0)
+    corrupt = tmp_path / "corrupt.safetensors"
+    corrupt.write_bytes(DEFAULT_MODEL.read_bytes()[:200])
+    monkeypatch.setattr(categorization, "DEFAULT_MODEL", corrupt)
+    with pytest.raises(ValueError, match="default brick classifier cannot be loaded.*not a safetensors file"):
+        KIND.make_learner(KIND.check_params({}), 0)
+    with safe_open_numpy(DEFAULT_MODEL) as (tensors, meta):
+        save_file({k: v for k, v in tensors.items() if k != "reference_pbs"}, str(tmp_path / "cut.safetensors"), meta)
+        save_file({**tensors, "rnnpb.params": tensors["rnnpb.params"][:10]}, str(tmp_path / "short.safetensors"), meta)
+    with pytest.raises(ValueError, match="damaged brick classifier.*reference_pbs"):
+        load_classifier(tmp_path / "cut.safetensors")
+    with pytest.raises(ValueError, match="damaged brick classifier"):
+        load_classifier(tmp_path / "short.safetensors")
+
+
+class safe_open_numpy:
+    """Context manager: the tensors and metadata of a safetensors file."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        from safetensors import safe_open
+
+        with safe_open(str(self.path), framework="numpy") as handle:
+            return {k: handle.get_tensor(k) for k in handle.keys()}, handle.metadata()
+
+    def __exit__(self, *exc):
+        return False
 
 
 def test_classify_through_http(recorded, client, stack):

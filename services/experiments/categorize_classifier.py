@@ -1,0 +1,33 @@
+"""The slim brick classifier file that a `categorization` task loads by default
+(services/tasks/models/brick-classifier.safetensors + .json), written by
+`enact experiment categorize --exp 1 --save-classifier PATH` (services/experiments/categorize.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+
+def save_default_classifier(classifier, path: Path, data, seed: int, training: dict[str, Any],
+                            prototypes: dict[str, Any]) -> dict[str, Any]:
+    """Write `classifier` slim (+ JSON provenance) to `path`, load it back and measure the loaded
+    file's error on every trial of the data set through BrickClassifier.classify (what
+    POST /classify runs). The JSON also holds the (T, 2) prototypes the network stored."""
+    from agent.categorize import error_rate
+    from services.tasks.categorization import load_classifier, save_classifier
+
+    path = Path(path)
+    provenance = {"command": f"enact experiment categorize --exp 1 --seed {seed} --save-classifier {path}",
+                  "network_seed": seed, "dataset_meta": data["meta"], "training": training,
+                  "prototypes": {k: [[round(float(v), 6) for v in row] for row in p] for k, p in prototypes.items()}}
+    save_classifier(path, classifier, slim=True, provenance=provenance)
+    loaded = load_classifier(path, online=False)
+    predicted = [loaded.classify(s)["label"] for s in data["series"]]
+    wrong = [{"trial": i, "true": str(t), "predicted": p}
+             for i, (p, t) in enumerate(zip(predicted, data["labels"])) if p != t]
+    measured = {"path": str(path), "n_trials": len(predicted), "error_rate": error_rate(predicted, data["labels"]),
+                "misclassified": wrong, "bytes": path.stat().st_size}
+    sidecar = path.with_suffix(".json")
+    sidecar.write_text(json.dumps({**json.loads(sidecar.read_text()), "measured_on_dataset": measured}, indent=1) + "\n")
+    return measured
