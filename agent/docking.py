@@ -51,6 +51,10 @@ class DockingConfig:
       the competition is equally sharp at every distance. An all-zero input stays zero.
       Measured (docs/results.md): it lifts the simple scenario at beta_a_train = 10 (99.5 %) but
       not at the thesis's beta_a_train = 2, nor the complex scenario, so it stays off by default.
+    * `trace_lambda` (not in the thesis, 0 by default = its one-step SARSA): SARSA(lambda)
+      eligibility traces for Q (replacing traces, softened for the softmax state s). From 2 m the
+      walk needs ~19 steps, so with one-step SARSA the reward creeps back one state per visit;
+      with traces one rewarded trial updates the whole path. W keeps its one-step rule (3.8/3.16).
     """
 
     n_inputs: int = 320  # 32 x 10 pixel image (Sec. 3.2)
@@ -66,6 +70,7 @@ class DockingConfig:
     w_init_spread: float = 1.0
     q_init_scale: float = 0.01
     normalize_input: bool = False  # deviation: I scaled to length 1, so h_j = cos(W_j, I)
+    trace_lambda: float = 0.0  # deviation if > 0: SARSA(lambda) traces for Q; 0 is the thesis's SARSA
 
     def __post_init__(self) -> None:
         for name in ("n_inputs", "n_features", "n_actions"):
@@ -86,6 +91,8 @@ class DockingConfig:
                 raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma!r}")
+        if not 0.0 <= self.trace_lambda <= 1.0:
+            raise ValueError(f"trace_lambda must lie in [0, 1], got {self.trace_lambda!r}")
         if self.rule not in ("nonlocal", "local"):
             raise ValueError(f"rule must be 'nonlocal' or 'local', got {self.rule!r}")
 
@@ -236,6 +243,7 @@ class DockingAgent:
         self.Q = self.rng.uniform(0.0, c.q_init_scale, (c.n_actions, c.n_features))
         self._pending_input = np.zeros(c.n_inputs)
         self._pending_action = -1  # -1: no episode in progress
+        self.trace_Q = np.zeros_like(self.Q)  # eligibility of each (action, feature) for Q
         self.last_delta = 0.0  # for diagnostics only
 
     # -- protocol --------------------------------------------------------------------------
@@ -244,6 +252,7 @@ class DockingAgent:
         I = self._check_obs(obs)
         action = self._act(I)  # a previous unfinished episode is dropped, as by abort_episode
         self._pending_input = I
+        self.trace_Q[:] = 0.0  # traces never cross an episode boundary
         self._pending_action = action
         return action
 
@@ -278,6 +287,7 @@ class DockingAgent:
             "Q": self.Q.copy(),
             "pending_input": self._pending_input.copy(),
             "pending_action": np.array([self._pending_action], dtype=np.int64),
+            "trace_Q": self.trace_Q.copy(),
             "rng_state": rng_state(self.rng),
         }
 
@@ -296,6 +306,7 @@ class DockingAgent:
         self.W, self.Q = W.copy(), Q.copy()
         self._pending_input = np.asarray(state["pending_input"], dtype=np.float64).copy()
         self._pending_action = pending_action
+        self.trace_Q = np.asarray(state["trace_Q"], dtype=np.float64).copy()
 
     def hyperparameters(self) -> dict[str, Any]:
         return asdict(self.config)
@@ -354,7 +365,18 @@ class DockingAgent:
             row_coefficient = delta * s * (self.Q[action] - self.Q[action] @ s)
         else:  # Eq. 3.8 without the bracket
             row_coefficient = delta * s
-        self.Q[action] += c.lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+        if c.trace_lambda > 0.0:
+            # SARSA(lambda) (beyond the thesis): earlier (action, state) pairs of this episode
+            # share delta, decayed by (gamma lambda) per step, so a reward reaches the far states
+            # of a 20-step walk within one trial instead of one step back per trial. Replacing
+            # traces, softened for the softmax state: the current state's traces of every action
+            # are cleared in proportion to s before the chosen action's is set.
+            self.trace_Q *= c.gamma * c.trace_lambda
+            self.trace_Q *= 1.0 - s
+            self.trace_Q[action] += s
+            self.Q += c.lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
+        else:
+            self.Q[action] += c.lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
         self._update_W(c.lr_w * row_coefficient, I)
 
     def _update_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> None:

@@ -55,6 +55,8 @@ class DockingRun:
     lr_q: float | None = None  # None: DockingConfig's default
     lr_w: float | None = None
     beta_a_train: float | None = None  # None: the thesis's 2
+    beta_a_test: float | None = None  # None: the thesis's 100
+    trace_lambda: float | None = None  # None: 0, the thesis's one-step SARSA
     w_init_spread: float | None = None  # None: DockingConfig's default
     normalize_input: bool | None = None  # None: DockingConfig's default
     w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
@@ -164,6 +166,7 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     overrides = {
         key: value
         for key, value in (("lr_q", run.lr_q), ("lr_w", run.lr_w), ("beta_a_train", run.beta_a_train),
+                             ("beta_a_test", run.beta_a_test), ("trace_lambda", run.trace_lambda),
                              ("w_init_spread", run.w_init_spread),
                              ("normalize_input", run.normalize_input))
         if value is not None
@@ -305,6 +308,8 @@ def register(groups) -> None:
         lr_q: float = typer.Option(None, help="override DockingConfig.lr_q"),
         lr_w: float = typer.Option(None, help="override DockingConfig.lr_w"),
         beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
+        beta_a_test: float = typer.Option(None, help="override the test action beta (thesis: 100)"),
+        trace_lambda: float = typer.Option(None, help="beyond the thesis: SARSA(lambda) traces for Q (0: off)"),
         w_init_spread: float = typer.Option(None, help="W starts U(1 - spread, 1), row-normalised"),
         normalize_input: bool = typer.Option(
             None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
@@ -327,7 +332,8 @@ def register(groups) -> None:
                 preset, scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
-                lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train,
+                lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train, beta_a_test=beta_a_test,
+                trace_lambda=trace_lambda,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, out=out,

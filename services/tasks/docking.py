@@ -26,7 +26,7 @@ from services.tasks.base import StreamSpec, TaskKind, known_params
 
 _SCENARIOS = ("simple", "complex")
 _LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread",
-                 "normalize_input")
+                 "normalize_input", "trace_lambda")
 _WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
 VIEW_SEED_BASE = 3_000_000  # as in services/experiments/docking.py
 
@@ -53,6 +53,9 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
             raise ValueError(f"{key} must be a positive number")
     if "rule" in out and out["rule"] not in ("nonlocal", "local"):
         raise ValueError("rule must be 'nonlocal' or 'local'")
+    if "trace_lambda" in out and (not isinstance(out["trace_lambda"], (int, float))
+                                  or isinstance(out["trace_lambda"], bool) or not 0 <= out["trace_lambda"] <= 1):
+        raise ValueError("trace_lambda must be a number in [0, 1]")
     if "normalize_input" in out and not isinstance(out["normalize_input"], bool):
         raise ValueError("normalize_input must be a boolean")
     if "w_init_spread" in out and (not isinstance(out["w_init_spread"], (int, float))

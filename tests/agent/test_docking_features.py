@@ -73,3 +73,38 @@ def test_units_beyond_the_distinct_views_keep_their_random_start():
     assert agent.init_features_from_views(np.array([[1.0, 0, 0], [0, 0, 3.0], [0, 0, 1.0]])) == 2
     np.testing.assert_array_equal(agent.W[2:], random_rows)
     assert {tuple(row) for row in agent.W[:2]} == {(1.0, 0.0, 0.0), (0.0, 0.0, 1.0)}
+
+
+def test_trace_lambda_zero_is_one_step_sarsa_and_traces_spread_delta_back():
+    rng = np.random.default_rng(5)
+    observations = [rng.uniform(0, 1, 10) for _ in range(3)]
+    plain = DockingAgent(DockingConfig(n_inputs=10, n_features=3, lr_w=0.0), seed=2)
+    traced = DockingAgent(DockingConfig(n_inputs=10, n_features=3, lr_w=0.0, trace_lambda=0.0), seed=2)
+    for agent in (plain, traced):
+        agent.begin_episode(observations[0])
+        agent.step(0.0, observations[1], False, False)
+        agent.step(1.0, observations[2], True, False)
+    np.testing.assert_array_equal(plain.Q, traced.Q)
+
+    lam, gamma, lr = 0.8, 0.9, 0.1
+    agent = DockingAgent(DockingConfig(n_inputs=10, n_features=3, lr_w=0.0, lr_q=lr, trace_lambda=lam), seed=2)
+    Q = agent.Q.copy()
+    a0 = agent.begin_episode(observations[0])
+    s0, s1 = (features(agent.W, o, 100.0) for o in observations[:2])
+    a1 = agent.step(0.0, observations[1], False, False)
+    trace = np.zeros_like(Q)
+    trace[a0] += s0
+    Q += lr * (0.0 + gamma * Q[a1] @ s1 - Q[a0] @ s0) * trace  # first delta, by hand
+    np.testing.assert_allclose(agent.Q, Q)
+    assert agent.step(1.0, observations[2], True, False) is None
+    trace *= gamma * lam * (1.0 - s1)
+    trace[a1] += s1
+    Q += lr * (1.0 - Q[a1] @ s1) * trace  # terminal: v' = 0; the first pair shares this delta
+    np.testing.assert_allclose(agent.Q, Q)
+    assert np.abs(trace[a0] - (a0 == a1) * s1).max() > 0  # the first pair really was traced
+    state = agent.state_dict()
+    np.testing.assert_allclose(state["trace_Q"], trace)
+    agent.begin_episode(observations[0])
+    assert not agent.trace_Q.any()  # cleared at a new episode
+    with pytest.raises(ValueError):
+        DockingConfig(trace_lambda=1.5)
