@@ -44,8 +44,24 @@ def _count(client, task_id: str, trials: int, timeout: float) -> dict[str, Any]:
     return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes}
 
 
+def preset_params(preset: str | None) -> dict[str, Any]:
+    """Task params for a named preset of `enact experiment docking` (its learner and world keys)."""
+    from services.experiments.docking import PRESETS
+
+    if preset is None:
+        return {}
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
+    task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
+                 "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
+    unknown = sorted(set(PRESETS[preset]) - set(task_keys))
+    if unknown:
+        raise ValueError(f"preset {preset!r} has settings the task kind does not take: {unknown}")
+    return dict(PRESETS[preset])
+
+
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
-                        turn_actions: bool = False) -> dict[str, Any]:
+                        turn_actions: bool = False, preset: str | None = None) -> dict[str, Any]:
     import httpx
 
     from services.bus import free_tcp_port
@@ -58,7 +74,7 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
     stack = Stack(settings).start()
     try:
         with httpx.Client(base_url=stack.base_url, timeout=60) as client:
-            params = {"scenario": scenario, "turn_actions": turn_actions}
+            params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset)}
             if scenario == "complex":
                 params["curriculum_trials"] = max(1, train_trials // 2)
             response = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-train", "params": params,
@@ -76,13 +92,15 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
             # the fresh robot's world starts at full difficulty: no curriculum for a test
             restored_task = client.post("/tasks", json={
                 "kind": "docking", "robot_id": "nao-restored", "checkpoint_id": record["id"],
-                "params": {**trained["params"], "curriculum_trials": 0}, "learning": False,
+                "params": {**trained["params"], "curriculum_trials": 0, "w_init_views": 0},  # W comes from the checkpoint
+                "learning": False,
                 "seed": seed + 1}).json()
             restored = _count(client, restored_task["id"], test_trials, timeout)
     finally:
         stack.close(checkpoint=False)
     result = {
-        "scenario": scenario, "turn_actions": turn_actions, "seed": seed,
+        "scenario": scenario, "turn_actions": turn_actions, "seed": seed, "preset": preset,
+        "params": trained["params"],
         "train_trials": trained["episodes"], "train_steps": trained["steps"],
         "test_trials": test["episodes"], "test_success_rate": test["success_rate"],
         "restored_test_trials": restored["episodes"], "restored_success_rate": restored["success_rate"],
@@ -90,7 +108,7 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
         "path": "HTTP -> control plane -> Zenoh -> agent service <-> simulator service (lockstep)",
     }
     out.mkdir(parents=True, exist_ok=True)
-    suffix = "-turns" if turn_actions else ""
+    suffix = ("-turns" if turn_actions else "") + (f"-{preset}" if preset else "")
     (out / f"docking-service-{scenario}{suffix}.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -103,6 +121,7 @@ def register(groups) -> None:
         test_trials: int = typer.Option(None, help="default: simple 200, complex 725"),
         turn_actions: bool = typer.Option(False, help="add turn-left / turn-right"),
         seed: int = typer.Option(0),
+        preset: str = typer.Option(None, help="settings preset of `experiment docking`, e.g. enact"),
         out: Path = typer.Option(Path("results")),
     ) -> None:
         """Docking through the services (HTTP + Zenoh), with a checkpoint-restore check."""
@@ -110,5 +129,9 @@ def register(groups) -> None:
             raise typer.BadParameter("scenario must be simple or complex")
         train = train_trials if train_trials is not None else (300 if scenario == "simple" else 2000)
         test = test_trials if test_trials is not None else (200 if scenario == "simple" else 725)
-        result = run_docking_service(scenario, train, test, seed, out, turn_actions)
+        try:
+            preset_params(preset)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
+        result = run_docking_service(scenario, train, test, seed, out, turn_actions, preset)
         typer.echo(json.dumps(result, indent=2))
