@@ -50,8 +50,13 @@ class UnsupervisedConfig:
     beta_action_test: float = 100.0
     q_rate: float = 1.0
     q_init_scale: float = 0.01
+    # Eq. 4.19's (i - m)^2: "line" = distance of unit indices (as written); "grid" = squared
+    # distance on the (2n-1) x (2m-1) sheet the units are drawn on, the layout of the moves
+    topology: str = "line"
 
     def check(self) -> None:
+        if self.topology not in ("line", "grid"):
+            raise ValueError(f"topology must be line or grid, got {self.topology!r}")
         for name in ("som_rate", "sigma_start", "sigma_end", "init_scale", "beta_action_train",
                      "beta_action_test", "q_rate", "q_init_scale"):
             check_positive(name, getattr(self, name))
@@ -62,6 +67,32 @@ class UnsupervisedConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def rows_of_units(next_cell: torch.Tensor) -> int:
+    """2n - 1, the rows of the move sheet (action k = (drow + n - 1)(2m - 1) + dcol + m - 1).
+
+    Read off the table: from cell 0 (top left) exactly the moves with 0 <= drow < n, 0 <= dcol < m
+    stay inside, so the valid indices come in runs of m consecutive ones.
+    """
+    valid = torch.nonzero(next_cell[0] >= 0)[:, 0].tolist()
+    cols = 1
+    while cols < len(valid) and valid[cols] == valid[0] + cols:
+        cols += 1
+    cells = next_cell.shape[0]
+    if cells % cols:
+        raise ValueError(f"a ({cells}, {next_cell.shape[1]}) next-cell table is no n x m grid")
+    return 2 * (cells // cols) - 1
+
+
+def unit_distances(units: int, topology: str, sheet_rows: int) -> torch.Tensor:
+    """(units, units) squared distances between units for Eq. 4.19."""
+    index = torch.arange(units, dtype=torch.float32)
+    if topology == "line":
+        return (index[:, None] - index[None, :]) ** 2
+    cols = units // sheet_rows
+    row, col = index // cols, index % cols
+    return (row[:, None] - row[None, :]) ** 2 + (col[:, None] - col[None, :]) ** 2
 
 
 def unsupervised_weight_count(cells: int, actions: int) -> int:
@@ -92,7 +123,7 @@ class UnsupervisedThenRL:
         self.valid_hands = order  # first valid_count[k] entries of row k are the valid hands
         self.U = uniform((self.runs, self.cells, self.cells, self.states), config.init_scale, generator, device)
         self.scale = torch.ones((self.runs, self.states), device=device)
-        self.unit_index = torch.arange(self.states, device=device, dtype=torch.float32)
+        self.unit_distance2 = unit_distances(self.states, config.topology, rows_of_units(self.next_cell)).to(device)
         self.Q = uniform((self.runs, self.actions, self.states), config.q_init_scale, generator, device)
         self._run = torch.arange(self.runs, device=device)
         self.som_done = 0
@@ -113,7 +144,7 @@ class UnsupervisedThenRL:
         return self.config.sigma_start + (self.config.sigma_end - self.config.sigma_start) * progress
 
     def _gaussian(self, winner: torch.Tensor, sigma: float) -> torch.Tensor:
-        profile = torch.exp(-((self.unit_index[None, :] - winner[:, None].float()) ** 2) / (2 * sigma**2))
+        profile = torch.exp(-self.unit_distance2[winner] / (2 * sigma**2))
         return profile / profile.sum(dim=1, keepdim=True)  # Eq. 4.19, Z normalises to 1
 
     def som_step(self) -> None:
@@ -141,7 +172,7 @@ class UnsupervisedThenRL:
         """Freeze W: the RL state of each pair is Eq. 4.20 with the final sigma."""
         W = self.W
         winner = W.argmax(dim=-1)
-        profile = torch.exp(-((self.unit_index - winner[..., None].float()) ** 2) / (2 * self.config.sigma_end**2))
+        profile = torch.exp(-self.unit_distance2[winner] / (2 * self.config.sigma_end**2))
         self.S = W * profile / profile.sum(dim=-1, keepdim=True)
 
     def state_of_pairs(self) -> torch.Tensor:

@@ -51,7 +51,7 @@ def _budget(arch: str, size: int) -> tuple[int, int]:
 
 def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: bool = True,
           punishment: bool = True, local_rule: bool = False, w_rate: float | None = None,
-          q_rate: float | None = None):
+          q_rate: float | None = None, topology: str = "line"):
     """(world, learner, generator) for one batch of runs."""
     import torch
 
@@ -74,7 +74,7 @@ def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: 
     elif arch == "cubic":
         learner = CubicQ(cells, actions, runs, CubicConfig(**rates), generator=generator)
     else:
-        config = UnsupervisedConfig(**({"q_rate": q_rate} if q_rate is not None else {}))
+        config = UnsupervisedConfig(topology=topology, **({"q_rate": q_rate} if q_rate is not None else {}))
         learner = UnsupervisedThenRL(world.next_cell, world.correct_action, runs, config, generator=generator)
     return world, learner, generator
 
@@ -82,14 +82,15 @@ def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: 
 def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device: str = "cpu",
                  adaptive: bool = True, punishment: bool = True, local_rule: bool = False,
                  max_iterations: int | None = None, w_rate: float | None = None, q_rate: float | None = None,
-                 out: Path = Path("results"), figures: bool = True) -> dict[str, Any]:
+                 topology: str = "line", out: Path = Path("results"), figures: bool = True) -> dict[str, Any]:
     import torch
 
     from agent.reaching.train import train_until_converged
 
     torch.set_num_threads(1) if device == "cpu" else None
     world, learner, _ = build(arch, size, runs, seed=seed, device=device, adaptive=adaptive,
-                              punishment=punishment, local_rule=local_rule, w_rate=w_rate, q_rate=q_rate)
+                              punishment=punishment, local_rule=local_rule, w_rate=w_rate, q_rate=q_rate,
+                              topology=topology)
     cap, check_every = _budget(arch, size)
     cap = max_iterations or cap
     check_every = min(check_every, max(1, cap // 10))
@@ -116,6 +117,7 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
     suffix = "".join(s for s, on in (("-no-adaptive", arch == "unified" and not adaptive),
                                      ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
     suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
+    suffix += "-grid" if arch == "unsupervised" and topology == "grid" else ""
     stem = f"reaching-{arch}-{size}x{size}{suffix}"
     record = {
         "arch": arch, "size": size, "weights": learner.weight_count, "runs": runs, "seed": seed,
@@ -257,6 +259,7 @@ def register(groups) -> None:
         max_iterations: int = typer.Option(None, help="cap per batch (default: about 10x the thesis's)"),
         w_rate: float = typer.Option(None, help="override the Sigma-Pi learning rate (unified)"),
         q_rate: float = typer.Option(None, help="override the (initial) Q learning rate"),
+        topology: str = typer.Option("line", help="unsupervised: Eq. 4.19 distance of units, line | grid"),
         device: str = typer.Option("auto", help="torch device: auto (cuda when torch sees a GPU), cpu, cuda"),
         out: Path = typer.Option(Path("results"), help="output folder"),
         figures: bool = typer.Option(True, help="write the PNG figures"),
@@ -267,7 +270,7 @@ def register(groups) -> None:
         try:
             record = run_reaching(arch, size, runs, seed=seed, device=device, adaptive=adaptive, punishment=punishment,
                                   local_rule=local_rule, max_iterations=max_iterations, w_rate=w_rate, q_rate=q_rate,
-                                  out=out, figures=figures)
+                                  topology=topology, out=out, figures=figures)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         keys = ("arch", "size", "weights", "runs", "converged_runs", "iterations_mean", "iterations_std",

@@ -2,7 +2,13 @@ import pytest
 import torch
 
 from agent.reaching.train import train_until_converged
-from agent.reaching.unsupervised import UnsupervisedConfig, UnsupervisedThenRL, unsupervised_weight_count
+from agent.reaching.unsupervised import (
+    UnsupervisedConfig,
+    UnsupervisedThenRL,
+    rows_of_units,
+    unit_distances,
+    unsupervised_weight_count,
+)
 from sim.reaching import BatchedReachingWorld, GridGeometry
 
 torch.set_num_threads(1)
@@ -72,3 +78,26 @@ def test_rl_after_som_learns_most_pairs_but_not_all():
     assert bool(result.converged.all())
     mean_error = float(result.error_rate.mean())
     assert 0.0 < mean_error < 0.3  # the thesis: 5 % on 3 x 3, never perfect
+
+
+@pytest.mark.parametrize("rows,cols", [(2, 2), (2, 3), (3, 2), (4, 4)])
+def test_sheet_rows_read_off_the_move_table(rows, cols):
+    next_cell = torch.as_tensor(GridGeometry(rows, cols).next_cell())
+    assert rows_of_units(next_cell) == 2 * rows - 1
+
+
+def test_grid_topology_is_the_distance_of_moves_on_the_sheet():
+    geometry = GridGeometry(3, 3)
+    d2 = unit_distances(geometry.actions, "grid", 5)
+    for a in range(geometry.actions):
+        for b in range(geometry.actions):
+            (ra, ca), (rb, cb) = geometry.displacement(a), geometry.displacement(b)
+            assert d2[a, b] == (ra - rb) ** 2 + (ca - cb) ** 2  # units sit where their moves do
+    line = unit_distances(25, "line", 5)
+    assert line[0, 5] == 25 and d2[0, 5] == 1  # one row apart: far on the line, neighbours on the sheet
+    learner, _, _ = _make(runs=2, som_iterations=50, topology="grid")
+    learner.som_step()
+    assert torch.equal(learner._gaussian(torch.tensor([12, 0]), 1.0)[0].reshape(5, 5),
+                       learner._gaussian(torch.tensor([12, 0]), 1.0)[0].reshape(5, 5).T)  # isotropic
+    with pytest.raises(ValueError):
+        UnsupervisedConfig(topology="ring").check()
