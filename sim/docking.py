@@ -203,26 +203,32 @@ class DockingEnv(gym.Env):
         self._steps = 0
         return self._observe(), self._info()
 
-    def _sample_pose(self, rng: np.random.Generator, near: float, depth: float, yaw_std: float) -> None:
-        """Set a pose uniform over the trapezoid's area (distance near..near + depth, the start
-        region's half-width), yaw ~ N(0, yaw_std), with the whole landmark in the ROI."""
+    def _sample_pose(self, rng: np.random.Generator, near: float, depth: float, yaw_std: float,
+                     whole: bool = True, by_area: bool = True) -> None:
+        """Set a pose in the trapezoid (distance near..near + depth, the start region's
+        half-width), uniform over its area (`by_area`) or uniform in distance and then in y,
+        yaw ~ N(0, yaw_std), with the landmark in the ROI (all of it if `whole`, else its centre)."""
         far_half_width = self._start_half_width(near + depth)
         for _ in range(1000):  # rejection sampling
             distance = near + depth * rng.random()
-            y = far_half_width * (2.0 * rng.random() - 1.0)
-            if abs(y) > max(self._start_half_width(distance), DOCK_HALF_WIDTH):
+            half_width = max(self._start_half_width(distance), DOCK_HALF_WIDTH)
+            y = (far_half_width if by_area else half_width) * (2.0 * rng.random() - 1.0)
+            if abs(y) > half_width:
                 continue
             yaw = yaw_std * rng.standard_normal() if yaw_std > 0 else 0.0
             self._set_pose(-distance, y, yaw)
-            if self.landmark_in_roi(whole=True):
+            if self.landmark_in_roi(whole=whole):
                 return
         raise RuntimeError("no pose with the landmark in view")  # a bad edit of the geometry
 
     def sample_views(self, n: int, seed: int, yaw_std: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
         """n network inputs (n, 320) rendered at random poses and those poses (n, 3).
 
-        Poses are uniform over the current start trapezoid extended to the docking region's near
-        edge (so dock views are included), heading ~ N(0, yaw_std) as the walk's yaw drifts.
+        Poses are uniform over the current start trapezoid extended to the nearest walkable
+        distance (0.20 m, so dock views and the too-close views of an overshoot are included),
+        heading ~ N(0, yaw_std) as the walk's yaw drifts, with the landmark's centre in the ROI.
+        Uniform in distance (not area), so the near views, where the 8 cm dock needs the finest
+        distinctions, get as many samples per metre as the far ones.
         Used to initialise the feature units from real views (an option beyond the thesis). Its
         own generator: the env's start-pose sequence and the robot's pose are left as they were.
         """
@@ -232,11 +238,12 @@ class DockingEnv(gym.Env):
             raise ValueError(f"yaw_std must be finite and >= 0, got {yaw_std!r}")
         rng = np.random.default_rng(seed)
         saved_pose, saved_frame = self._pose, self.last_frame
-        near, depth = DOCK_NEAR, START_NEAR - DOCK_NEAR + self.start_depth()
+        near = -WALK_X[1]
+        depth = START_NEAR - near + self.start_depth()
         views, poses = np.zeros((int(n), INPUT_SIZE), np.float32), np.zeros((int(n), 3))
         try:
             for k in range(int(n)):
-                self._sample_pose(rng, near, depth, float(yaw_std))
+                self._sample_pose(rng, near, depth, float(yaw_std), whole=False, by_area=False)
                 views[k], poses[k] = self._observe(), self._pose
         finally:
             self.last_frame = saved_frame

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.docking import DOCK_NEAR, DockingEnv
+from sim.docking import DockingEnv
 from sim.preprocess import docking_input
 
 
@@ -17,7 +17,7 @@ def test_views_are_seeded_in_region_and_leave_the_episode_alone():
         views, poses = env.sample_views(4, seed=11, yaw_std=0.05)
         assert views.shape == (4, 320) and views.dtype == np.float32 and poses.shape == (4, 3)
         assert (views.sum(axis=1) > 0).all()  # the landmark is in every view
-        assert ((-poses[:, 0] >= DOCK_NEAR) & (-poses[:, 0] <= 2.1 + 1e-9)).all()
+        assert ((-poses[:, 0] >= 0.20) & (-poses[:, 0] <= 2.1 + 1e-9)).all()
         assert (poses[:, 2] != 0).all()  # headings drawn around 0
         # the robot is back where the episode left it, with the same frame, and the start-pose
         # sequence is untouched by the views' own generator
