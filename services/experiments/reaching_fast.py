@@ -6,6 +6,8 @@
         check points as `enact experiment reaching`, and writes
         <out>/reaching-<arch>-<N>x<N>-numba.json  (iterations per run, error, wall seconds, ...)
         <out>/reaching-<arch>-<N>x<N>-numba-progress.json  (rewritten at every check: long runs)
+    `missed_moves` lists per run the correct moves [drow, dcol, pairs] of the pairs its final test
+    policy misses (which invariances failed).
     The torch command stays the one for 1000-run batches and CUDA; this one is for a lone run or a
     few long ones. Wall time includes everything after the kernels are compiled (compile time,
     once per machine thanks to numba's cache, is reported separately as compile_seconds).
@@ -13,6 +15,7 @@
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import time
@@ -84,6 +87,9 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
     result = train_fast_until_converged(learner, correct, max_iterations=cap, check_every=check_every,
                                         on_check=progress)
     wall = time.perf_counter() - started
+    missed = learner.greedy() != correct[None]  # (R, cells, cells): pairs whose test move misses at the end
+    drow, dcol = geometry.displacement(correct)
+    missed_moves = [sorted(collections.Counter(zip(drow[m].tolist(), dcol[m].tolist())).items()) for m in missed]
     iterations = result.iterations.numpy()
     done = iterations[~np.isnan(iterations)]
     record = {
@@ -93,6 +99,7 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
         "iterations_std": float(done.std(ddof=1)) if done.size > 1 else 0.0 if done.size else None,
         "iterations": [None if math.isnan(v) else int(v) for v in iterations.tolist()],
         "error_rate": float(result.error_rate.mean()), "error_rates": result.error_rate.tolist(),
+        "missed_moves": [[[int(r), int(c), n] for (r, c), n in moves] for moves in missed_moves],
         "max_iterations": cap, "check_every": check_every, "iterations_run": result.total_iterations,
         "wall_seconds": wall, "wall_seconds_per_run": wall / runs, "compile_seconds": compile_seconds,
         "microseconds_per_iteration": 1e6 * wall * threads / max(1.0, float(np.nansum(iterations))

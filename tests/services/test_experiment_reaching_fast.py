@@ -28,3 +28,19 @@ def test_reaching_fast_rejects_bad_input(tmp_path):
     for args in (["--arch", "unsupervised"], ["--size", "9"], ["--threads", "0"]):
         result = CliRunner().invoke(_app(), ["experiment", "reaching-fast", *args, "--out", str(tmp_path)])
         assert result.exit_code != 0 and "Invalid value" in result.output
+
+
+def test_reaching_fast_lists_the_missed_moves_and_takes_the_new_options(tmp_path):
+    args = ["experiment", "reaching-fast", "--arch", "unified", "--size", "3", "--runs", "2", "--max-iterations", "3000",
+            "--eta-min", "0.01", "--normalize-w", "--previous-error", "global", "--out", str(tmp_path)]
+    result = CliRunner().invoke(_app(), args)
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "reaching-unified-3x3-etamin0.01-normalized-previous-global-numba.json").read_text())
+    assert record["config"]["normalize_w"] and record["config"]["rates"]["eta_min"] == 0.01
+    assert record["config"]["rates"]["previous_error"] == "global"
+    for rate, moves in zip(record["error_rates"], record["missed_moves"]):  # 3000 iterations: far from solved
+        assert sum(n for _, _, n in moves) == round(rate * 81) > 0
+        assert all(-2 <= r <= 2 and -2 <= c <= 2 for r, c, _ in moves)
+    bad = CliRunner().invoke(_app(), ["experiment", "reaching-fast", "--arch", "unified", "--size", "2",
+                                      "--previous-error", "sometimes", "--out", str(tmp_path)])
+    assert bad.exit_code != 0 and "Invalid value" in bad.output
