@@ -182,6 +182,36 @@ def classify_by_imagery(
     return [labels[k] for k in np.argmin(d, axis=1)]
 
 
+def imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
+                       length: int = SERIES_LENGTH) -> dict[str, np.ndarray]:
+    """label -> (length - 1, I) mean of the series imagined from its trials' PBs (each from its own
+    first sample), samples 1 .. length - 1: the centre of a category in imagination space (beyond
+    the thesis). Under the (weighted) squared imagery distance the mean imagined series is the
+    point nearest to all of a category's imaginations, as the mean PB is under the Euclidean PB
+    distance; the series imagined from the mean PB is not, because the PB-to-sensation map is
+    nonlinear."""
+    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
+    if len(pbs) != len(labels):
+        raise ValueError("one label per PB needed")
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    return {str(k): imagined[labels == k].mean(axis=0) for k in dict.fromkeys(labels.tolist())}
+
+
+def classify_by_imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray,
+                                   centres: Mapping[str, np.ndarray], weights: np.ndarray | None = None) -> list[str]:
+    """Label of each PB whose imagined series (from its first input) is nearest, by the (weighted)
+    squared difference, to a category's mean imagined series (imagined_centroids)."""
+    if not centres:
+        raise ValueError("no category centres to classify against")
+    labels = list(centres)
+    refs = np.stack([np.asarray(centres[k], dtype=np.float64) for k in labels])  # (K, length - 1, I)
+    pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
+    imagined = network.generate(pbs, refs.shape[1] + 1, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    w = np.ones(refs.shape[1:]) if weights is None else check_imagery_weights(weights, refs.shape[1:])
+    d = ((imagined[:, None] - refs[None]) ** 2 * w).sum(axis=(2, 3))
+    return [labels[k] for k in np.argmin(d, axis=1)]
+
+
 def centroids(pbs: np.ndarray, labels: Sequence[str]) -> dict[str, np.ndarray]:
     """Mean PB of each label's trials (the a-posteriori cluster centres of Sec. 5.4.3, Fig. 5.14)."""
     pbs, labels = np.asarray(pbs, dtype=np.float64), np.asarray(labels)

@@ -197,7 +197,10 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
 
 
 def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import centroids, classify_by_imagery, classify_nearest, error_rate, imagery_weights
+    from agent.categorize import (
+        centroids, classify_by_imagery, classify_by_imagined_centroids, classify_nearest, error_rate, imagery_weights,
+        imagined_centroids,
+    )
     from services.experiments import categorize_figures as figs
 
     net, training, labels, protos = _exp2_network(data, seed, max_epochs, out)
@@ -214,9 +217,12 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         centres = centroids(p[keep], true[keep])
         starts = {k: firsts[keep & (true == k)].mean(axis=0) for k in centres}
         weights = imagery_weights(net, p[keep], firsts[keep], true[keep])
+        imagined = imagined_centroids(net, p[keep], firsts[keep], true[keep])
         return {"pb_distance": classify_nearest(subject, centres),
                 "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts),
-                "imagery_weighted": classify_by_imagery(net, subject, subject_firsts, centres, starts, weights=weights)}
+                "imagery_weighted": classify_by_imagery(net, subject, subject_firsts, centres, starts, weights=weights),
+                "imagined_centroid_weighted": classify_by_imagined_centroids(net, subject, subject_firsts, imagined,
+                                                                             weights)}
 
     predictions, loo_predictions = {}, {}
     for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)):
@@ -233,8 +239,8 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
                   "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
                   pbs, true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  "Exp. 2, closed-loop recognition, labels by weighted imagery distance", cl_pbs, true,
-                  predictions["closed_loop"]["imagery_weighted"], dict(zip(EXP2_TRAINED, net.stored_pb)),
+                  "Exp. 2, closed-loop recognition, labels by weighted distance to the mean imagined series", cl_pbs, true,
+                  predictions["closed_loop"]["imagined_centroid_weighted"], dict(zip(EXP2_TRAINED, net.stored_pb)),
                   centres=centroids(cl_pbs, true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    "Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)", protos[star], generated)
@@ -246,10 +252,10 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "error_rate": error_rate(predicted, true),
         "leave_one_out_error_rate": error_rate(loo, true),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
-        "ours_error_rate": error_rate(predictions["closed_loop"]["imagery_weighted"], true),
+        "ours_error_rate": error_rate(predictions["closed_loop"]["imagined_centroid_weighted"], true),
         "methods": _errors(predictions, true), "methods_leave_one_out": _errors(loo_predictions, true),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
-        "ours_misclassified": _wrong(predictions["closed_loop"]["imagery_weighted"], true),
+        "ours_misclassified": _wrong(predictions["closed_loop"]["imagined_centroid_weighted"], true),
         "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
         "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
         "closed_loop_trial_pbs": cl_pbs.tolist(),

@@ -23,7 +23,7 @@ Where the classifier comes from (`make_learner`):
   stores the eight noise-free prototypes shipped in this module (`NOISE_FREE_VISION` per shape,
   `NOISE_FREE_PROPRIO` per weight: without noise a shape's view does not depend on the weight,
   nor the shoulder load on the shape) for `prototype_epochs` epochs (default 1500; it does not
-  reach the thesis's 1e-6 in that time: 17.5 % error on the 80 recorded trials with the thesis's
+  reach the thesis's 1e-6 in that time: 15 % error on the 80 recorded trials with the thesis's
   rule). The seed seeds the network.
 
 POST /classify (`classify`): `{"series": [[14 vision], [14 proprio]]}` is recognised independently
@@ -210,7 +210,7 @@ def make_learner(params: Mapping[str, Any], seed: int):
         except ValueError as exc:
             raise ValueError(f"the default brick classifier cannot be loaded ({exc}); regenerate it with "
                              f"`{DEFAULT_MODEL_COMMAND}`, give params.model (a classifier file), or "
-                             f"params.model = {QUICK_MODEL!r} for the quick one (17.5 % error)") from None
+                             f"params.model = {QUICK_MODEL!r} for the quick one (15 % error)") from None
     return load_classifier(model, online=online)
 
 

@@ -264,3 +264,29 @@ def test_classifier_keeps_its_imagery_weights_in_its_state(tiny):
     np.testing.assert_array_equal(fresh.imagery_weights, np.ones((13, 2)))
     with pytest.raises(ValueError, match="imagery weights"):
         cat.BrickClassifier(classifier.network, classifier.references, imagery_weights=np.ones((3, 2)))
+
+
+def test_imagined_centroids_are_the_mean_imagined_series(tiny):
+    classifier, sequences, labels = tiny
+    net = classifier.network
+    rng = np.random.default_rng(4)
+    trials = np.concatenate([sequences + 0.02 * rng.standard_normal(sequences.shape) for _ in range(3)])
+    names = labels * 3
+    pbs, firsts = net.recognize_many(trials).pb, trials[:, 0]
+    centres = cat.imagined_centroids(net, pbs, firsts, names)
+    assert list(centres) == labels and centres[labels[0]].shape == (13, 2)
+    mine = [i for i, k in enumerate(names) if k == labels[1]]
+    by_hand = np.mean([net.generate(pbs[i], 14, firsts[i])[1:] for i in mine], axis=0)
+    np.testing.assert_allclose(centres[labels[1]], by_hand)
+    assert cat.classify_by_imagined_centroids(net, pbs, firsts, centres) == names
+    # a weight that counts only one sample and channel decides by that alone
+    weights = np.full((13, 2), 1e-9)
+    weights[5, 0] = 1.0
+    imagined = net.generate(pbs, 14, firsts)[:, 1:]
+    refs = np.stack([centres[k] for k in labels])
+    expected = [labels[k] for k in np.argmin((imagined[:, None, 5, 0] - refs[None, :, 5, 0]) ** 2, axis=1)]
+    assert cat.classify_by_imagined_centroids(net, pbs, firsts, centres, weights) == expected
+    with pytest.raises(ValueError, match="no category"):
+        cat.classify_by_imagined_centroids(net, pbs, firsts, {})
+    with pytest.raises(ValueError, match="one label per PB"):
+        cat.imagined_centroids(net, pbs, firsts, names[:-1])

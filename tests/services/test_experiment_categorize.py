@@ -66,12 +66,14 @@ def test_experiments_write_json_and_figures(recorded):
     assert len(one["prototype_pbs"]) == 8
     two = json.loads((out / "categorize-exp2.json").read_text())
     assert two["trained"] == ["light-circle", "heavy-triangle"] and 0.0 <= two["error_rate"] <= 1.0
-    for result in (one, two):  # both recognition modes x both distances; the headline entries agree
+    rules = {"pb_distance", "imagery", "imagery_weighted"}
+    for result, extra, ours in ((one, set(), "imagery_weighted"), (two, {"imagined_centroid_weighted"}, "imagined_centroid_weighted")):
+        # both recognition modes x every distance; the headline entries agree
         assert set(result["methods"]) == {"open_loop", "closed_loop"}
-        assert all(set(rules) == {"pb_distance", "imagery", "imagery_weighted"} for rules in result["methods"].values())
+        assert all(set(r) == rules | extra for r in result["methods"].values())
         assert result["methods"]["open_loop"]["pb_distance"] == result["error_rate"]
         assert result["methods"]["closed_loop"]["imagery"] == result["closed_loop_imagery_error_rate"]
-        assert result["methods"]["closed_loop"]["imagery_weighted"] == result["ours_error_rate"]
+        assert result["methods"]["closed_loop"][ours] == result["ours_error_rate"]
         assert len(result["closed_loop_trial_pbs"]) == 8
     assert set(two["methods_leave_one_out"]) == {"open_loop", "closed_loop"}
     three = json.loads((out / "categorize-exp3.json").read_text())
