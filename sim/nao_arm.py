@@ -173,20 +173,10 @@ class NaoReachingEnv(ReachingEnv):
         self._steps = 0
         return self._obs(), self._info()
 
-    def step(self, action):
-        if not self.action_space.contains(action):
-            raise ValueError(f"action must be an int in [0, {self.geometry.actions}), got {action!r}")
-        self._steps += 1
-        drow, dcol = self.geometry.displacement(int(action))
-        cell = self.arm.change_position(int(drow), int(dcol))
-        if cell < 0:
-            reward, terminated, outcome = -self.punishment, True, "left"
-        else:
-            self.hand = cell
-            reached = cell == self.object
-            reward, terminated, outcome = (1.0 if reached else 0.0), reached, ("reached" if reached else "moved")
-        truncated = bool(not terminated and self.max_steps is not None and self._steps >= self.max_steps)
-        return self._obs(), float(reward), bool(terminated), truncated, {**self._info(), "outcome": outcome}
+    def _move(self, action: int) -> int:
+        """`changePosition()` on the arm; the cell the hand ends in, -1 outside the grid."""
+        drow, dcol = self.geometry.displacement(action)
+        return self.arm.change_position(int(drow), int(dcol))
 
     def close(self) -> None:
         self.arm.close()

@@ -157,22 +157,23 @@ class ReachingEnv(gym.Env):
         self._steps = 0
         return self._obs(), self._info()
 
+    def _move(self, action: int) -> int:
+        """The hand's cell after `action`, -1 when the move leaves the grid (NaoReachingEnv: the arm)."""
+        return int(self._next_cell[self.hand, action])
+
     def step(self, action):
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an int in [0, {self.geometry.actions}), got {action!r}")
         self._steps += 1
-        target = int(self._next_cell[self.hand, int(action)])
-        info: dict[str, Any]
+        target = self._move(int(action))
         if target < 0:  # left the grid: punish; the world re-initialises on the next reset
-            reward, terminated = -self.punishment, True
-            info = {**self._info(), "outcome": "left"}
+            reward, terminated, outcome = -self.punishment, True, "left"
         else:
             self.hand = target
             reached = target == self.object
-            reward, terminated = (1.0 if reached else 0.0), reached
-            info = {**self._info(), "outcome": "reached" if reached else "moved"}
+            reward, terminated, outcome = (1.0 if reached else 0.0), reached, ("reached" if reached else "moved")
         truncated = bool(not terminated and self.max_steps is not None and self._steps >= self.max_steps)
-        return self._obs(), float(reward), bool(terminated), truncated, info
+        return self._obs(), float(reward), bool(terminated), truncated, {**self._info(), "outcome": outcome}
 
 
 class BatchedReachingWorld:
