@@ -39,7 +39,10 @@ def _check_next_cell(next_cell, cells: int, actions: int) -> np.ndarray:
 class _FastRuns:
     """State shared by both learners: world cells per run, the active mask and the curve sums."""
 
-    def __init__(self, next_cell, cells: int, actions: int, runs: int, punishment: float, rng: np.random.Generator):
+    def __init__(self, next_cell, runs: int, config, punishment: float, rng: np.random.Generator):
+        config.check()
+        self.config = config
+        cells, actions = np.asarray(next_cell).shape
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         if not (math.isfinite(punishment) and punishment >= 0):
@@ -93,10 +96,7 @@ class FastCubic(_FastRuns):
 
     def __init__(self, next_cell, runs: int, config: CubicConfig, *, rng: np.random.Generator,
                  punishment: float = 0.1):
-        config.check()
-        cells, actions = np.asarray(next_cell).shape
-        super().__init__(next_cell, cells, actions, runs, punishment, rng)
-        self.config = config
+        super().__init__(next_cell, runs, config, punishment, rng)
         self.Q = rng.random((self.runs, self.cells, self.cells, self.actions)) * config.init_scale
         self._place()
 
@@ -123,10 +123,7 @@ class FastUnified(_FastRuns):
 
     def __init__(self, next_cell, runs: int, config: UnifiedConfig, *, rng: np.random.Generator,
                  punishment: float = 0.1):
-        config.check()
-        cells, actions = np.asarray(next_cell).shape
-        super().__init__(next_cell, cells, actions, runs, punishment, rng)
-        self.config = config
+        super().__init__(next_cell, runs, config, punishment, rng)
         self.states = self.actions  # Eq. 4.1: one state unit per action
         self.W = rng.random((self.runs, self.cells, self.cells, self.states)) * config.init_scale
         if config.normalize_w:
