@@ -14,7 +14,9 @@ A trial is a bi-modal series of T = 14 samples, one per movement of the motor se
   (Ch. 6 imagery: closed-loop generation with the PB clamped). The learned PB map is very uneven:
   the circle and star prototypes are stored ~0.02 apart while a single trial's PB scatters by
   0.05-0.1, so a step in PB space means very different things in different places; the imagined
-  series measure it in sensor units.
+  series measure it in sensor units. Weighted by the inverse spread of the imaginations per
+  sample and channel (`imagery_weights`), and, for Exp. 2, against the mean imagined series of
+  each category (`imagined_centroids`). These live in agent/rnnpb/imagery.py, imported here.
 * Baselines (Sec. 5.4.2): an MLP 28-14-1 and scikit-learn's SVC with default parameters, both
   trained on the prototypes, as in the thesis. A trial's feature vector is its 14 visual values
   followed by its 14 proprioceptive values (28). The single output of the thesis's 28-14-1 MLP
@@ -33,6 +35,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from agent.base import StateDict, check_state_dict
+from agent.rnnpb.imagery import (  # noqa: F401  (part of this module's API; they live with the RNNPB)
+    check_imagery_weights, classify_by_imagery, classify_by_imagined_centroids, imagery_distances, imagery_weights,
+    imagined_centroids,
+)
 
 SERIES_LENGTH = 14  # Sec. 5.3.1: 14 sensor values per modality
 N_MODALITIES = 2  # vision, proprioception
@@ -110,105 +116,6 @@ def classify_nearest(pbs: np.ndarray, references: Mapping[str, np.ndarray]) -> l
     refs = np.stack([np.asarray(references[k], dtype=np.float64) for k in labels])  # (K, B)
     pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
     d = np.linalg.norm(pbs[:, None, :] - refs[None, :, :], axis=-1)  # (N, K)
-    return [labels[k] for k in np.argmin(d, axis=1)]
-
-
-def imagery_distances(
-    network, pbs: np.ndarray, first_inputs: np.ndarray, reference_pbs: np.ndarray,
-    reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
-) -> np.ndarray:
-    """(N, K) distances between what `network` (an agent.rnnpb.RNNPB) imagines for each PB and for
-    each reference PB: the root of the summed squared difference of the closed-loop series
-    generated from them, over the generated samples 1 .. length - 1 (sample 0 is the given start).
-
-    pbs (N, B) with first_inputs (N, I): each trial's recognised PB and its own first sample;
-    reference_pbs (K, B) with reference_first_inputs (K, I): a category's PB (stored prototype PB or
-    centroid) and the first sample of that category's series.
-    weights (length - 1, I), optional: each squared difference is multiplied by the weight of its
-    sample and channel before summing (see imagery_weights); None = all 1.
-    """
-    pbs, refs = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.atleast_2d(np.asarray(reference_pbs, dtype=np.float64))
-    firsts = np.atleast_2d(np.asarray(first_inputs, dtype=np.float64))
-    ref_firsts = np.atleast_2d(np.asarray(reference_first_inputs, dtype=np.float64))
-    if len(pbs) != len(firsts) or len(refs) != len(ref_firsts):
-        raise ValueError("need one first input per PB and per reference PB")
-    if length < 2:
-        raise ValueError("length must be >= 2 (a first sample and one imagined sample)")
-    imagined = network.generate(pbs, length, firsts)[:, 1:]  # (N, length - 1, I)
-    expected = network.generate(refs, length, ref_firsts)[:, 1:]  # (K, length - 1, I)
-    w = np.ones(imagined.shape[1:]) if weights is None else check_imagery_weights(weights, imagined.shape[1:])
-    return np.sqrt(((imagined[:, None] - expected[None]) ** 2 * w).sum(axis=(2, 3)))
-
-
-def check_imagery_weights(weights, shape: tuple[int, ...]) -> np.ndarray:
-    w = np.asarray(weights, dtype=np.float64)
-    if w.shape != tuple(shape) or not np.all(np.isfinite(w)) or not np.all(w > 0):
-        raise ValueError(f"imagery weights must be positive and finite with shape {tuple(shape)}, got {w.shape}")
-    return w
-
-
-def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
-                    length: int = SERIES_LENGTH, floor: float = 1e-6) -> np.ndarray:
-    """(length - 1, I) inverse variance of the imagined series around their category's mean, per
-    sample and channel (beyond the thesis). Each trial's series is imagined from its recognised
-    PB (closed-loop generation from its first sample); the variance, pooled over categories, is
-    how much the imagination of one category scatters at that sample, so weighting the imagery
-    distance by its inverse (a diagonal Mahalanobis distance) lets the few samples that tell the
-    shapes apart (vision is 3x less noisy than proprioception, and some of its samples 3x less
-    than others) count for what they are worth. `floor` keeps a sample that never varies finite.
-    Normalised to mean 1, so that the distances stay on the scale of the unweighted ones.
-    """
-    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
-    if len(pbs) != len(labels) or len(pbs) < 2:
-        raise ValueError("need one label per PB, and at least two PBs")
-    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
-    residual = imagined.copy()
-    for label in np.unique(labels):
-        residual[labels == label] -= imagined[labels == label].mean(axis=0)
-    inverse = 1.0 / (residual.var(axis=0) + floor)
-    return inverse / inverse.mean()
-
-
-def classify_by_imagery(
-    network, pbs: np.ndarray, first_inputs: np.ndarray, references: Mapping[str, np.ndarray],
-    reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
-) -> list[str]:
-    """Label of each PB by the smallest (weighted) imagery distance (see imagery_distances) to a reference."""
-    if not references or set(references) != set(reference_first_inputs):
-        raise ValueError("references and reference_first_inputs need the same, non-empty labels")
-    labels = list(references)
-    d = imagery_distances(network, pbs, first_inputs, np.stack([references[k] for k in labels]),
-                          np.stack([reference_first_inputs[k] for k in labels]), length, weights)
-    return [labels[k] for k in np.argmin(d, axis=1)]
-
-
-def imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
-                       length: int = SERIES_LENGTH) -> dict[str, np.ndarray]:
-    """label -> (length - 1, I) mean of the series imagined from its trials' PBs (each from its own
-    first sample), samples 1 .. length - 1: the centre of a category in imagination space (beyond
-    the thesis). Under the (weighted) squared imagery distance the mean imagined series is the
-    point nearest to all of a category's imaginations, as the mean PB is under the Euclidean PB
-    distance; the series imagined from the mean PB is not, because the PB-to-sensation map is
-    nonlinear."""
-    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
-    if len(pbs) != len(labels):
-        raise ValueError("one label per PB needed")
-    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
-    return {str(k): imagined[labels == k].mean(axis=0) for k in dict.fromkeys(labels.tolist())}
-
-
-def classify_by_imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray,
-                                   centres: Mapping[str, np.ndarray], weights: np.ndarray | None = None) -> list[str]:
-    """Label of each PB whose imagined series (from its first input) is nearest, by the (weighted)
-    squared difference, to a category's mean imagined series (imagined_centroids)."""
-    if not centres:
-        raise ValueError("no category centres to classify against")
-    labels = list(centres)
-    refs = np.stack([np.asarray(centres[k], dtype=np.float64) for k in labels])  # (K, length - 1, I)
-    pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
-    imagined = network.generate(pbs, refs.shape[1] + 1, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
-    w = np.ones(refs.shape[1:]) if weights is None else check_imagery_weights(weights, refs.shape[1:])
-    d = ((imagined[:, None] - refs[None]) ** 2 * w).sum(axis=(2, 3))
     return [labels[k] for k in np.argmin(d, axis=1)]
 
 

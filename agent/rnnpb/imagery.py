@@ -1,0 +1,116 @@
+"""The imagery distance and its relatives (beyond the thesis; Ch. 6 imagery used to compare PBs). Pure.
+
+Two PB vectors are compared through what the network imagines for them: the series it generates
+in closed loop with the PB clamped (`RNNPB.generate`), from a given first sample, over samples
+1 .. length - 1. Used by the brick categorization (agent/categorize.py, docs/bricks.md), where the
+learned PB map is very uneven (circle and star prototypes ~0.02 apart, a trial's PB scattering
+0.05-0.1), so a step in PB space means very different things in different places; the imagined
+series measure it in sensor units. `network` is an agent.rnnpb.RNNPB.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+SERIES_LENGTH = 14  # default length: a brick trial (Sec. 5.3.1)
+
+
+def imagery_distances(
+    network, pbs: np.ndarray, first_inputs: np.ndarray, reference_pbs: np.ndarray,
+    reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N, K) distances between what `network` (an agent.rnnpb.RNNPB) imagines for each PB and for
+    each reference PB: the root of the summed squared difference of the closed-loop series
+    generated from them, over the generated samples 1 .. length - 1 (sample 0 is the given start).
+
+    pbs (N, B) with first_inputs (N, I): each trial's recognised PB and its own first sample;
+    reference_pbs (K, B) with reference_first_inputs (K, I): a category's PB (stored prototype PB or
+    centroid) and the first sample of that category's series.
+    weights (length - 1, I), optional: each squared difference is multiplied by the weight of its
+    sample and channel before summing (see imagery_weights); None = all 1.
+    """
+    pbs, refs = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.atleast_2d(np.asarray(reference_pbs, dtype=np.float64))
+    firsts = np.atleast_2d(np.asarray(first_inputs, dtype=np.float64))
+    ref_firsts = np.atleast_2d(np.asarray(reference_first_inputs, dtype=np.float64))
+    if len(pbs) != len(firsts) or len(refs) != len(ref_firsts):
+        raise ValueError("need one first input per PB and per reference PB")
+    if length < 2:
+        raise ValueError("length must be >= 2 (a first sample and one imagined sample)")
+    imagined = network.generate(pbs, length, firsts)[:, 1:]  # (N, length - 1, I)
+    expected = network.generate(refs, length, ref_firsts)[:, 1:]  # (K, length - 1, I)
+    w = np.ones(imagined.shape[1:]) if weights is None else check_imagery_weights(weights, imagined.shape[1:])
+    return np.sqrt(((imagined[:, None] - expected[None]) ** 2 * w).sum(axis=(2, 3)))
+
+
+def check_imagery_weights(weights, shape: tuple[int, ...]) -> np.ndarray:
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != tuple(shape) or not np.all(np.isfinite(w)) or not np.all(w > 0):
+        raise ValueError(f"imagery weights must be positive and finite with shape {tuple(shape)}, got {w.shape}")
+    return w
+
+
+def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
+                    length: int = SERIES_LENGTH, floor: float = 1e-6) -> np.ndarray:
+    """(length - 1, I) inverse variance of the imagined series around their category's mean, per
+    sample and channel (beyond the thesis). Each trial's series is imagined from its recognised
+    PB (closed-loop generation from its first sample); the variance, pooled over categories, is
+    how much the imagination of one category scatters at that sample, so weighting the imagery
+    distance by its inverse (a diagonal Mahalanobis distance) lets the few samples that tell the
+    shapes apart (vision is 3x less noisy than proprioception, and some of its samples 3x less
+    than others) count for what they are worth. `floor` keeps a sample that never varies finite.
+    Normalised to mean 1, so that the distances stay on the scale of the unweighted ones.
+    """
+    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
+    if len(pbs) != len(labels) or len(pbs) < 2:
+        raise ValueError("need one label per PB, and at least two PBs")
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    residual = imagined.copy()
+    for label in np.unique(labels):
+        residual[labels == label] -= imagined[labels == label].mean(axis=0)
+    inverse = 1.0 / (residual.var(axis=0) + floor)
+    return inverse / inverse.mean()
+
+
+def classify_by_imagery(
+    network, pbs: np.ndarray, first_inputs: np.ndarray, references: Mapping[str, np.ndarray],
+    reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
+) -> list[str]:
+    """Label of each PB by the smallest (weighted) imagery distance (see imagery_distances) to a reference."""
+    if not references or set(references) != set(reference_first_inputs):
+        raise ValueError("references and reference_first_inputs need the same, non-empty labels")
+    labels = list(references)
+    d = imagery_distances(network, pbs, first_inputs, np.stack([references[k] for k in labels]),
+                          np.stack([reference_first_inputs[k] for k in labels]), length, weights)
+    return [labels[k] for k in np.argmin(d, axis=1)]
+
+
+def imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
+                       length: int = SERIES_LENGTH) -> dict[str, np.ndarray]:
+    """label -> (length - 1, I) mean of the series imagined from its trials' PBs (each from its own
+    first sample), samples 1 .. length - 1: the centre of a category in imagination space (beyond
+    the thesis). Under the (weighted) squared imagery distance the mean imagined series is the
+    point nearest to all of a category's imaginations, as the mean PB is under the Euclidean PB
+    distance; the series imagined from the mean PB is not, because the PB-to-sensation map is
+    nonlinear."""
+    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
+    if len(pbs) != len(labels):
+        raise ValueError("one label per PB needed")
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    return {str(k): imagined[labels == k].mean(axis=0) for k in dict.fromkeys(labels.tolist())}
+
+
+def classify_by_imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray,
+                                   centres: Mapping[str, np.ndarray], weights: np.ndarray | None = None) -> list[str]:
+    """Label of each PB whose imagined series (from its first input) is nearest, by the (weighted)
+    squared difference, to a category's mean imagined series (imagined_centroids)."""
+    if not centres:
+        raise ValueError("no category centres to classify against")
+    labels = list(centres)
+    refs = np.stack([np.asarray(centres[k], dtype=np.float64) for k in labels])  # (K, length - 1, I)
+    pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
+    imagined = network.generate(pbs, refs.shape[1] + 1, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    w = np.ones(refs.shape[1:]) if weights is None else check_imagery_weights(weights, refs.shape[1:])
+    d = ((imagined[:, None] - refs[None]) ** 2 * w).sum(axis=(2, 3))
+    return [labels[k] for k in np.argmin(d, axis=1)]
