@@ -54,10 +54,11 @@ def preset_params(preset: str | None) -> dict[str, Any]:
         raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
     task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
                  "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
-    unknown = sorted(set(PRESETS[preset]) - set(task_keys))
+    protocol_only = ("stop_when_perfect", "probe_trials")  # the in-process loop's, not the learner's
+    unknown = sorted(set(PRESETS[preset]) - set(task_keys) - set(protocol_only))
     if unknown:
         raise ValueError(f"preset {preset!r} has settings the task kind does not take: {unknown}")
-    return dict(PRESETS[preset])
+    return {key: value for key, value in PRESETS[preset].items() if key in task_keys}
 
 
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
