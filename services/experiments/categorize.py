@@ -357,6 +357,17 @@ def register(groups) -> None:
         typer.echo(f"wrote {out}: {len(data['labels'])} trials, {meta['physics_steps']} physics steps, "
                    f"{meta['wall_seconds']:.1f} s")
 
+    @groups.experiment.command("categorize-check")
+    def experiment_categorize_check(
+        dataset: Path = typer.Option(DEFAULT_DATASET, help="recorded brick data set (enact dataset bricks)"),
+        model: str = typer.Option(None, help="as a task's params.model: a classifier file or 'quick' "
+                                  "(default: the shipped classifier)"),
+    ) -> None:
+        """Error of the categorization task's classifier on a recorded data set, whole and online."""
+        from .categorize_classifier import check_classifier
+
+        typer.echo(json.dumps(check_classifier(dataset, model)))
+
     @groups.experiment.command("categorize")
     def experiment_categorize(
         exp: int = typer.Option(..., "--exp", help="1: all prototypes, 2: two prototypes, 3: noise"),

@@ -31,3 +31,41 @@ def save_default_classifier(classifier, path: Path, data, seed: int, training: d
     sidecar = path.with_suffix(".json")
     sidecar.write_text(json.dumps({**json.loads(sidecar.read_text()), "measured_on_dataset": measured}, indent=1) + "\n")
     return measured
+
+
+def check_classifier(dataset: Path, model: str | None = None) -> dict[str, Any]:
+    """Error of a categorization task's classifier on a recorded data set: `model` as in a task's
+    params.model (None: the shipped default, "quick", or a file). Each trial is classified whole
+    (`classify`, what POST /classify runs) and online (its 14 samples streamed through
+    begin_episode / step, PB carried from trial to trial in data-set order; the label after the
+    last sample)."""
+    import time
+
+    import numpy as np
+
+    from agent.categorize import error_rate
+    from services.tasks.categorization import KIND
+
+    from .categorize_dataset import load_dataset
+
+    data = load_dataset(dataset)
+    start = time.perf_counter()
+    learner = KIND.make_learner(KIND.check_params({} if model is None else {"model": model}), 0)
+    load_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    whole = [learner.classify(series)["label"] for series in data["series"]]
+    whole_seconds = time.perf_counter() - start
+    online, start = [], time.perf_counter()
+    for series in data["series"]:
+        learner.begin_episode(np.zeros(2))
+        for sample in series:
+            learner.step(0.0, sample, False, False)
+        online.append(learner.latest["label"])
+    online_seconds = time.perf_counter() - start
+    n, true = len(whole), data["labels"]
+    return {"dataset": str(dataset), "model": model or "default", "n_trials": n,
+            "error_rate": error_rate(whole, true), "online_error_rate": error_rate(online, true),
+            "misclassified": [i for i, (p, t) in enumerate(zip(whole, true)) if p != t],
+            "online_misclassified": [i for i, (p, t) in enumerate(zip(online, true)) if p != t],
+            "load_seconds": load_seconds, "classify_ms_per_trial": 1e3 * whole_seconds / n,
+            "online_ms_per_trial": 1e3 * online_seconds / n}

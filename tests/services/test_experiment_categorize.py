@@ -157,6 +157,23 @@ def test_default_learner_is_the_shipped_classifier_and_labels_its_prototypes():
     assert learner.latest["complete"] and learner.latest["label"] == "light-star"
 
 
+def test_categorize_check_measures_the_default_classifier(recorded):
+    from services.experiments.categorize import load_dataset
+    from services.experiments.categorize_classifier import check_classifier
+    from services.tasks.categorization import KIND
+
+    dataset, out, _ = recorded
+    report = check_classifier(dataset)
+    data = load_dataset(dataset)
+    learner = KIND.make_learner(KIND.check_params({}), 0)
+    wrong = [i for i, s in enumerate(data["series"]) if learner.classify(s)["label"] != data["labels"][i]]
+    assert report["model"] == "default" and report["n_trials"] == 8
+    assert report["misclassified"] == wrong and report["error_rate"] == len(wrong) / 8
+    assert 0.0 <= report["online_error_rate"] <= 1.0 and report["online_ms_per_trial"] > 0
+    other = check_classifier(dataset, str(out / "slim" / "brick.safetensors"))
+    assert other["model"].endswith("brick.safetensors")
+
+
 def test_missing_or_damaged_default_classifier_gives_a_clear_error(tmp_path, monkeypatch):
     from safetensors.numpy import save_file
 
