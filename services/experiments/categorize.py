@@ -25,6 +25,10 @@ distance (agent/categorize.py); `methods` in the JSON holds all four error rates
 (open_loop / closed_loop x pb_distance / imagery); `error_rate` stays the thesis's rule (open-loop
 recognition, Euclidean PB distance), `closed_loop_imagery_error_rate` is ours.
 
+`--exp 1 --save-classifier PATH` also writes the slim classifier file a `categorization` task
+loads by default (services/tasks/models/, services/experiments/categorize_classifier.py);
+`enact experiment categorize-check` measures a task's classifier on a recorded data set.
+
 Figures go next to the JSON as PNG; see services/experiments/categorize_figures.py. The data set
 code is in services/experiments/categorize_dataset.py.
 """
