@@ -31,8 +31,8 @@ VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
 # Named settings beyond the thesis (`--preset NAME`); options given on the command line win.
 # DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
 PRESETS: dict[str, dict[str, Any]] = {
-    "enact": dict(normalize_input=True, beta_a_train=30.0, lr_w=0.3, w_init_spread=0.1, w_init_views=500,
-                  stop_when_perfect=False),
+    "enact": dict(normalize_input=True, beta_a_train=30.0, beta_a_test=1000.0, lr_w=0.3, w_init_spread=0.1,
+                  w_init_views=500, stop_when_perfect=False),
 }
 
 
