@@ -292,6 +292,8 @@ class DockingAgent:
         }
 
     def load_state_dict(self, state: StateDict) -> None:
+        if "trace_Q" not in state:  # a checkpoint from before the traces existed: no trace pending
+            state = {**state, "trace_Q": np.zeros_like(self.Q)}
         check_state_dict(self.state_dict(), state)
         W = np.asarray(state["W"], dtype=np.float64)
         Q = np.asarray(state["Q"], dtype=np.float64)

@@ -108,3 +108,13 @@ def test_trace_lambda_zero_is_one_step_sarsa_and_traces_spread_delta_back():
     assert not agent.trace_Q.any()  # cleared at a new episode
     with pytest.raises(ValueError):
         DockingConfig(trace_lambda=1.5)
+
+
+def test_a_state_without_traces_still_loads():
+    agent = DockingAgent(DockingConfig(n_inputs=10, n_features=3), seed=1)
+    state = agent.state_dict()
+    del state["trace_Q"]
+    restored = DockingAgent(DockingConfig(n_inputs=10, n_features=3), seed=9)
+    restored.load_state_dict(state)
+    np.testing.assert_array_equal(restored.Q, agent.Q)
+    assert not restored.trace_Q.any()
