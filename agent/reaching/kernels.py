@@ -23,21 +23,43 @@ from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
+def _softmax(values, beta, out):
+    """out = softmax(beta * values) (Eq. 4.3 / 4.5 / 4.13), shifted by the largest value."""
+    count = values.shape[0]
+    largest = values[0]
+    for k in range(1, count):
+        if values[k] > largest:
+            largest = values[k]
+    total = 0.0
+    for k in range(count):
+        out[k] = math.exp(beta * (values[k] - largest))
+        total += out[k]
+    for k in range(count):
+        out[k] /= total
+
+
+@njit(cache=True, inline="always")
+def _action_input(Q_run, s, out):
+    """out_i = sum_j Q_ij s_j (Eq. 4.4), the O(states x actions) part of an iteration."""
+    for i in range(Q_run.shape[0]):
+        acc = 0.0
+        for j in range(s.shape[0]):
+            acc += Q_run[i, j] * s[j]
+        out[i] = acc
+
+
+@njit(cache=True, inline="always")
 def _draw(logits, beta, u, cumulative):
     """Index drawn from softmax(beta * logits) by inverse CDF with uniform u (Eq. 4.5 / 4.13).
 
-    `cumulative` is a scratch buffer of the logits' length (no allocation per iteration).
+    `cumulative` is a scratch buffer of the logits' length (no allocation per iteration); the
+    arithmetic is that of `common.sample_softmax` (probabilities, cumulative sum, u * last).
     """
     count = logits.shape[0]
-    largest = logits[0]
+    _softmax(logits, beta, cumulative)
     for k in range(1, count):
-        if logits[k] > largest:
-            largest = logits[k]
-    total = 0.0
-    for k in range(count):
-        total += math.exp(beta * (logits[k] - largest))
-        cumulative[k] = total
-    threshold = u * total
+        cumulative[k] += cumulative[k - 1]
+    threshold = u * cumulative[count - 1]
     index = 0
     for k in range(count):
         if cumulative[k] < threshold:
@@ -99,21 +121,8 @@ def unified_steps(W, W_scale, W_sqnorm, Q, eta, previous_delta, hand, obj, unifo
         for t in range(steps):
             for j in range(states):
                 w[j] = W[r, h, o, j] * W_scale[r, j]  # Eq. 4.2 with one-hot H, O: h_j = W_j,hand,object
-            largest = w[0]
-            for j in range(1, states):
-                if w[j] > largest:
-                    largest = w[j]
-            total = 0.0
-            for j in range(states):
-                s[j] = math.exp(beta_state * (w[j] - largest))
-                total += s[j]
-            for j in range(states):
-                s[j] /= total  # Eq. 4.3
-            for i in range(actions):
-                acc = 0.0
-                for j in range(states):
-                    acc += Q[r, i, j] * s[j]
-                action_input[i] = acc  # Eq. 4.4
+            _softmax(w, beta_state, s)  # Eq. 4.3
+            _action_input(Q[r], s, action_input)  # Eq. 4.4
             a = _draw(action_input, beta_action, uniforms[r, t], cumulative)  # Eq. 4.5
             value = action_input[a]  # Eq. 4.6
             target = next_cell[h, a]
@@ -165,20 +174,10 @@ def unified_greedy(W, Q, beta_state):
     policy = np.empty((runs, cells, cells), dtype=np.int64)
     for r in prange(runs):
         s = np.empty(states)
+        action_input = np.empty(actions)
         for h in range(cells):
             for o in range(cells):
-                w = W[r, h, o]
-                largest = w.max()
-                total = 0.0
-                for j in range(states):
-                    s[j] = math.exp(beta_state * (w[j] - largest))
-                    total += s[j]
-                best, best_value = 0, -np.inf
-                for i in range(actions):
-                    acc = 0.0
-                    for j in range(states):
-                        acc += Q[r, i, j] * s[j]
-                    if acc / total > best_value:
-                        best, best_value = i, acc / total
-                policy[r, h, o] = best
+                _softmax(W[r, h, o], beta_state, s)
+                _action_input(Q[r], s, action_input)
+                policy[r, h, o] = np.argmax(action_input)
     return policy
