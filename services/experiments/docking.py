@@ -58,6 +58,7 @@ class DockingRun:
     beta_a_train: float | None = None  # None: the thesis's 2
     beta_a_test: float | None = None  # None: the thesis's 100
     trace_lambda: float | None = None  # None: 0, the thesis's one-step SARSA
+    n_features: int | None = None  # None: the thesis's 4 (simple) / 36 (complex)
     w_init_spread: float | None = None  # None: DockingConfig's default
     normalize_input: bool | None = None  # None: DockingConfig's default
     w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
@@ -81,6 +82,8 @@ class DockingRun:
             raise ValueError(f"curriculum must be 'linear' or 'gated', got {self.curriculum!r}")
         if self.view_yaw_std is not None and not (0.0 <= self.view_yaw_std <= 1.0):
             raise ValueError(f"view_yaw_std must lie in [0, 1] rad, got {self.view_yaw_std}")
+        if self.n_features is not None and self.n_features < 1:
+            raise ValueError(f"n_features must be >= 1, got {self.n_features}")
         if self.w_init_views < 0:
             raise ValueError(f"w_init_views must be >= 0, got {self.w_init_views}")
         if not 0.0 < self.curriculum_fraction <= 1.0:
@@ -173,7 +176,7 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         if value is not None
     }
     config = DockingConfig(
-        n_features=4 if run.scenario == "simple" else 36,
+        n_features=run.n_features or (4 if run.scenario == "simple" else 36),
         n_actions=int(train_env.action_space.n),
         n_inputs=int(np.prod(train_env.observation_space.shape)),
         rule=run.rule,
@@ -311,6 +314,7 @@ def register(groups) -> None:
         beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
         beta_a_test: float = typer.Option(None, help="override the test action beta (thesis: 100)"),
         trace_lambda: float = typer.Option(None, help="beyond the thesis: SARSA(lambda) traces for Q (0: off)"),
+        n_features: int = typer.Option(None, help="feature units (thesis: 4 simple, 36 complex)"),
         w_init_spread: float = typer.Option(None, help="W starts U(1 - spread, 1), row-normalised"),
         normalize_input: bool = typer.Option(
             None, "--normalize-input/--raw-input", help="scale I to length 1 (h = cosine); default: DockingConfig's"
@@ -334,7 +338,7 @@ def register(groups) -> None:
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train, beta_a_test=beta_a_test,
-                trace_lambda=trace_lambda,
+                trace_lambda=trace_lambda, n_features=n_features,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, out=out,
