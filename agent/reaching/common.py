@@ -9,8 +9,10 @@ O(weights).
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 
@@ -116,3 +118,30 @@ def rearrange_by_invariance(state_of_pair: torch.Tensor, correct_action: torch.T
         if moves.numel():
             label[unit] = torch.mode(moves).values
     return torch.argsort(label, stable=True)
+
+
+def invariance_report(state_of_pair, correct_action, units: int) -> dict:
+    """How the state units cover the invariances (the diagnosis of a stalled run).
+
+    `state_of_pair` (cells, cells): the winning unit of each (hand, object) pair; `correct_action`
+    (cells, cells): the move that solves it. Returns `shared` {unit: {move: pairs}} for units that
+    win pairs of more than one move (merged invariances), `split` {move: {unit: pairs}} for moves
+    whose pairs are won by more than one unit, and `unused` (units that win no pair). A perfect
+    solution has one unit per move: both dicts empty.
+    """
+    state = np.asarray(state_of_pair).reshape(-1)
+    move = np.asarray(correct_action).reshape(-1)
+    if state.shape != move.shape:
+        raise ValueError(f"state_of_pair and correct_action must have the same shape, got "
+                         f"{np.shape(state_of_pair)} and {np.shape(correct_action)}")
+    if state.size and (state.min() < 0 or state.max() >= units):
+        raise ValueError(f"units must lie in [0, {units})")
+    pairs = collections.Counter(zip(state.tolist(), move.tolist()))
+    by_unit: dict[int, dict[int, int]] = collections.defaultdict(dict)
+    by_move: dict[int, dict[int, int]] = collections.defaultdict(dict)
+    for (unit, action), count in pairs.items():
+        by_unit[unit][action] = count
+        by_move[action][unit] = count
+    return {"shared": {u: m for u, m in sorted(by_unit.items()) if len(m) > 1},
+            "split": {a: u for a, u in sorted(by_move.items()) if len(u) > 1},
+            "unused": [u for u in range(units) if u not in by_unit]}

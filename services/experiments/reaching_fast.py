@@ -7,7 +7,8 @@
         <out>/reaching-<arch>-<N>x<N>-numba.json  (iterations per run, error, wall seconds, ...)
         <out>/reaching-<arch>-<N>x<N>-numba-progress.json  (rewritten at every check: long runs)
     `missed_moves` lists per run the correct moves [drow, dcol, pairs] of the pairs its final test
-    policy misses (which invariances failed).
+    policy misses (which invariances failed); for unified, `unit_coverage` per run: the units that
+    win pairs of several moves (`shared`), the moves won by several units (`split`), `unused` units.
     The torch command stays the one for 1000-run batches and CUDA; this one is for a lone run or a
     few long ones. Wall time includes everything after the kernels are compiled (compile time,
     once per machine thanks to numba's cache, is reported separately as compile_seconds).
@@ -90,6 +91,20 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
     missed = learner.greedy() != correct[None]  # (R, cells, cells): pairs whose test move misses at the end
     drow, dcol = geometry.displacement(correct)
     missed_moves = [sorted(collections.Counter(zip(drow[m].tolist(), dcol[m].tolist())).items()) for m in missed]
+    coverage = None
+    if arch == "unified":  # which units stand for which moves at the end (merged / split invariances)
+        from agent.reaching.common import invariance_report
+
+        def named(move):
+            r, c = geometry.displacement(move)
+            return f"({int(r):+d},{int(c):+d})"
+
+        coverage = []
+        for state in learner.state_of_pairs().numpy():
+            report = invariance_report(state, correct, learner.states)
+            coverage.append({"shared": {str(u): {named(a): n for a, n in m.items()} for u, m in report["shared"].items()},
+                             "split": {named(a): {str(u): n for u, n in m.items()} for a, m in report["split"].items()},
+                             "unused": report["unused"]})
     iterations = result.iterations.numpy()
     done = iterations[~np.isnan(iterations)]
     record = {
@@ -100,6 +115,7 @@ def run_reaching_fast(arch: str, size: int, runs: int = 1, *, seed: int = 0, thr
         "iterations": [None if math.isnan(v) else int(v) for v in iterations.tolist()],
         "error_rate": float(result.error_rate.mean()), "error_rates": result.error_rate.tolist(),
         "missed_moves": [[[int(r), int(c), n] for (r, c), n in moves] for moves in missed_moves],
+        "unit_coverage": coverage,
         "max_iterations": cap, "check_every": check_every, "iterations_run": result.total_iterations,
         "wall_seconds": wall, "wall_seconds_per_run": wall / runs, "compile_seconds": compile_seconds,
         "microseconds_per_iteration": 1e6 * wall * threads / max(1.0, float(np.nansum(iterations))

@@ -1,7 +1,8 @@
+import numpy as np
 import pytest
 import torch
 
-from agent.reaching.common import AdaptiveRateConfig, adapt_rates
+from agent.reaching.common import AdaptiveRateConfig, adapt_rates, invariance_report
 from agent.reaching.train import train_until_converged
 from agent.reaching.unified import UnifiedConfig, UnifiedSigmaPi, unified_weight_count
 from sim.reaching import BatchedReachingWorld, GridGeometry
@@ -109,3 +110,18 @@ def test_rearrange_by_invariance_orders_units_by_their_move():
     state_of_pair = shuffle[correct]  # unit shuffle[k] wins every pair whose move is k
     order = rearrange_by_invariance(state_of_pair, correct, 9)
     assert torch.equal(order, shuffle)  # column k of Q[:, order] is the unit of move k
+
+
+def test_invariance_report_finds_shared_split_and_unused_units():
+    correct = np.array([[0, 1], [2, 0]])
+    perfect = invariance_report(correct, correct, units=4)
+    assert perfect == {"shared": {}, "split": {}, "unused": [3]}
+    state = np.array([[0, 0], [2, 3]])  # unit 0 wins moves 0 and 1; move 0 is won by units 0 and 3
+    report = invariance_report(state, correct, units=4)
+    assert report["shared"] == {0: {0: 1, 1: 1}}
+    assert report["split"] == {0: {0: 1, 3: 1}}
+    assert report["unused"] == [1]
+    with pytest.raises(ValueError):
+        invariance_report(state, correct, units=3)
+    with pytest.raises(ValueError):
+        invariance_report(state[:1], correct, units=4)

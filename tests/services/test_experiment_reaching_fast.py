@@ -41,6 +41,9 @@ def test_reaching_fast_lists_the_missed_moves_and_takes_the_new_options(tmp_path
     for rate, moves in zip(record["error_rates"], record["missed_moves"]):  # 3000 iterations: far from solved
         assert sum(n for _, _, n in moves) == round(rate * 81) > 0
         assert all(-2 <= r <= 2 and -2 <= c <= 2 for r, c, _ in moves)
+    for coverage in record["unit_coverage"]:  # far from solved: some unit stands for several moves
+        assert coverage["shared"] and all(len(moves) > 1 for moves in coverage["shared"].values())
+        assert sum(sum(units.values()) for units in coverage["split"].values()) <= 81
     bad = CliRunner().invoke(_app(), ["experiment", "reaching-fast", "--arch", "unified", "--size", "2",
                                       "--previous-error", "sometimes", "--out", str(tmp_path)])
     assert bad.exit_code != 0 and "Invalid value" in bad.output
