@@ -12,7 +12,13 @@ Simple scenario (Sec. 3.4.1): after every rewarded training trial the frozen net
 a fixed set of start poses; `rewards_until_perfect` is the number of rewards received when the
 probe is first 100 % (the thesis: about 25). Training stops there unless --no-stop-when-perfect.
 Complex scenario (Sec. 3.4.2): the start region grows with the training trial ("learning from easy
-missions"): difficulty d = min(1, trial / (curriculum_fraction * train_trials)), tests at d = 1.
+missions"): difficulty d = min(1, trial / (curriculum_fraction * train_trials)), tests at d = 1;
+`--curriculum gated` grows it instead when recent training success is high (GatedCurriculum).
+
+Beyond the thesis, each an option and bundled as `--preset enact` (docs/results.md has the
+measurements): input normalisation, feature units started on k-means prototypes of rendered views
+(`--w-init-views`), a sharper training softmax, a near-greedy test softmax, SARSA(lambda) traces.
+`enact experiment docking-bounds` (docking_bounds.py) measures what the world allows without vision.
 """
 
 from __future__ import annotations
