@@ -42,8 +42,17 @@ def test_real_time_robot_reads_the_latest_command(stack):
         enact.create_task("docking", "outside-rt")
         env.reset(seed=0)
         assert robot.latest_command() is None
-        robot.send_begin({"camera": env.last_frame})
-        command = wait_until(robot.latest_command, timeout=10, what="a command")
+
+        def command_after_sending():
+            # a real-time robot keeps sending at its control rate: if the first frame is lost while
+            # the routes settle on a loaded machine, the next episode start gets the command
+            robot.send_begin({"camera": env.last_frame})
+            try:
+                return wait_until(robot.latest_command, timeout=2, what="a command")
+            except AssertionError:
+                return None
+
+        command = wait_until(command_after_sending, timeout=60, what="a command")
         assert 0 <= command["action"] < 4
         robot.session.put(f"enact/v1/robots/outside-rt/motor", b"garbage")  # a bad command is counted, not raised
         wait_until(lambda: robot.latest_command() is not None and robot.rejected_commands == 1, what="rejection")
