@@ -210,6 +210,21 @@ def _figures(stem: Path, arch: str, world, learner, result, snapshots) -> None:
         plt.close(fig)
 
 
+def _best_fixed_rate_points(out: Path) -> list[tuple[int, float, float]]:
+    """Per size, the fastest fixed-Q-rate unified sweep below `out` in which every run reached 0 %."""
+    best: dict[int, tuple[float, float]] = {}
+    for path in out.rglob("reaching-unified-*x*-no-adaptive-q*-numba.json"):
+        if "no-punishment" in path.name:
+            continue
+        record = json.loads(path.read_text())
+        if record.get("converged_runs") != record.get("runs") or record.get("error_rate", 1) > 0:
+            continue
+        size, mean = int(record["size"]), float(record["iterations_mean"])
+        if size not in best or mean < best[size][0]:
+            best[size] = (mean, float(record.get("iterations_std") or 0.0))
+    return [(size, *best[size]) for size in sorted(best)]
+
+
 def plot_scaling(out: Path) -> Path:
     """Fig. 4.14 from the JSON files in `out`: iterations against world size, semi-log."""
     import matplotlib
@@ -229,6 +244,12 @@ def plot_scaling(out: Path) -> Path:
         if points:
             xs, ys, es = zip(*points)
             ax.errorbar(xs, ys, yerr=es, fmt="o" + styles[arch], color="k", label=f"{arch} (measured)")
+        if arch == "unified":
+            tuned = _best_fixed_rate_points(out)
+            if tuned:
+                xs, ys, es = zip(*tuned)
+                ax.errorbar(xs, ys, yerr=es, fmt="s-", color="tab:blue", mfc="none",
+                            label="unified, best fixed Q rate (reaching-fast)")
         thesis = THESIS[arch]["iterations"]
         if arch == "unsupervised":  # the thesis's totals include the SOM phase
             thesis = {2: 4_000, 3: 25_500, 4: 115_000, 5: 242_000}
