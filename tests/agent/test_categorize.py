@@ -217,13 +217,18 @@ def test_classifier_with_the_imagery_distance(tiny):
         cat.ClassifierConfig(distance="cosine")
 
 
+def recognised_noisy_copies(tiny, copies: int, seed: int):
+    """`copies` noisy copies of each stored sequence, their labels, recognised PBs and first samples."""
+    classifier, sequences, labels = tiny
+    rng = np.random.default_rng(seed)
+    trials = np.concatenate([sequences + 0.02 * rng.standard_normal(sequences.shape) for _ in range(copies)])
+    return labels * copies, classifier.network.recognize_many(trials).pb, trials[:, 0]
+
+
 def test_imagery_weights_are_the_inverse_spread_of_the_imagined_series(tiny):
     classifier, sequences, labels = tiny
     net = classifier.network
-    rng = np.random.default_rng(3)
-    trials = np.concatenate([sequences + 0.02 * rng.standard_normal(sequences.shape) for _ in range(4)])
-    names = labels * 4
-    pbs, firsts = net.recognize_many(trials).pb, trials[:, 0]
+    names, pbs, firsts = recognised_noisy_copies(tiny, copies=4, seed=3)
     weights = cat.imagery_weights(net, pbs, firsts, names)
     assert weights.shape == (13, 2) and weights.mean() == pytest.approx(1.0) and np.all(weights > 0)
     # by hand: variance of each imagined series around its label's mean imagined series
@@ -269,10 +274,7 @@ def test_classifier_keeps_its_imagery_weights_in_its_state(tiny):
 def test_imagined_centroids_are_the_mean_imagined_series(tiny):
     classifier, sequences, labels = tiny
     net = classifier.network
-    rng = np.random.default_rng(4)
-    trials = np.concatenate([sequences + 0.02 * rng.standard_normal(sequences.shape) for _ in range(3)])
-    names = labels * 3
-    pbs, firsts = net.recognize_many(trials).pb, trials[:, 0]
+    names, pbs, firsts = recognised_noisy_copies(tiny, copies=3, seed=4)
     centres = cat.imagined_centroids(net, pbs, firsts, names)
     assert list(centres) == labels and centres[labels[0]].shape == (13, 2)
     mine = [i for i, k in enumerate(names) if k == labels[1]]
