@@ -34,6 +34,7 @@ import typer
 PROBE_SEED_BASE = 1_000_000  # probe and test episodes are seeded apart from training
 TEST_SEED_BASE = 2_000_000
 VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
+VALIDATION_SEED_BASE = 4_000_000  # --select-best checks (never the test starts)
 # Named settings beyond the thesis (`--preset NAME`); options given on the command line win.
 # DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -69,6 +70,9 @@ class DockingRun:
     normalize_input: bool | None = None  # None: DockingConfig's default
     w_init_views: int = 0  # > 0: W starts on k-means prototypes of this many rendered views
     view_yaw_std: float | None = None  # heading spread of those views; None: 0.05 rad, 0.15 with turns
+    lr_final: float = 1.0  # < 1: both rates decay linearly to this fraction once the region is full size
+    select_best: int = 0  # > 0: validation starts per check; the best check's weights are tested
+    select_every: int = 100  # training trials between those checks
     preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
@@ -92,6 +96,10 @@ class DockingRun:
             raise ValueError(f"n_features must be >= 1, got {self.n_features}")
         if self.w_init_views < 0:
             raise ValueError(f"w_init_views must be >= 0, got {self.w_init_views}")
+        if not 0.0 <= self.lr_final <= 1.0:
+            raise ValueError(f"lr_final must lie in [0, 1], got {self.lr_final}")
+        if self.select_best < 0 or self.select_every < 1:
+            raise ValueError("select_best must be >= 0 and select_every >= 1")
         if not 0.0 < self.curriculum_fraction <= 1.0:
             raise ValueError(f"curriculum_fraction must lie in (0, 1], got {self.curriculum_fraction}")
         self.out = Path(self.out)
@@ -161,11 +169,14 @@ def evaluate(
 
 def run_docking(run: DockingRun) -> dict[str, Any]:
     """Train, test, write JSON and figures; returns the JSON's content."""
+    from dataclasses import replace
+
     import gymnasium as gym
     import numpy as np
 
     import sim  # noqa: F401  (registers enact/Docking-v0)
     from agent.docking import DockingAgent, DockingConfig
+    from services.experiments.docking_selection import BestPolicy, rate_factor
     from services.experiments.docking_plots import plot_learning, plot_receptive_fields, plot_trajectories
     from services.tasks.docking import GatedCurriculum
 
@@ -205,8 +216,16 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     if curriculum and run.curriculum == "gated":  # linear floor: full size by the same trial
         gate = GatedCurriculum(run.gate_success, run.gate_window, run.gate_step,
                                int(run.curriculum_fraction * run.train_trials))
+    full_size_trial = int(run.curriculum_fraction * run.train_trials) if curriculum else 0
+    selector = None
+    if run.select_best:
+        selector = BestPolicy(run.select_every, max(full_size_trial, run.select_every), run.train_trials)
+    validation_trials = 0
     train_env.reset(seed=run.seed)  # seeds the training start poses; later resets continue
     for trial in range(run.train_trials):
+        if run.lr_final < 1.0:
+            factor = rate_factor(trial, run.train_trials, full_size_trial, run.lr_final)
+            agent.config = replace(config, lr_q=config.lr_q * factor, lr_w=config.lr_w * factor)
         difficulty = None
         if gate is not None:
             difficulty = gate.difficulty
@@ -227,7 +246,13 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
                 rewards_until_perfect = rewards
                 if run.stop_when_perfect:
                     break
+        if selector is not None and selector.due(trial + 1):
+            checked = evaluate(eval_env, agent, timer, run.select_best, VALIDATION_SEED_BASE, test_difficulty)
+            validation_trials += len(checked)
+            selector.offer(trial + 1, sum(e["success"] for e in checked) / len(checked), agent.W, agent.Q)
     trained = len(train_log)
+    agent.config = config
+    selected = selector.restore(agent) if selector is not None else None
 
     test = evaluate(eval_env, agent, timer, run.test_trials, TEST_SEED_BASE, test_difficulty)
     successes = int(sum(e["success"] for e in test))
@@ -248,6 +273,9 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         else None,
         "rewards_until_perfect": rewards_until_perfect if run.scenario == "simple" else None,
         "probes": probes,
+        "validation_trials": validation_trials,
+        "validation": selector.checks if selector is not None else [],
+        "selected_trial": selected["trial"] if selected else None,
         "train_success_by_block": _blocks([e["success"] for e in train_log], 100 if curriculum else 10),
         "wall_seconds": wall,
         "env_seconds": timer.env,
@@ -335,6 +363,13 @@ def register(groups) -> None:
             None, help="beyond the thesis: start W on k-means prototypes of N views rendered over the start region"
         ),
         view_yaw_std: float = typer.Option(None, help="heading std (rad) of those views (0.05; 0.15 with turns)"),
+        lr_final: float = typer.Option(
+            None, help="beyond the thesis: rates decay linearly to this fraction once the region is full size (1: off)"
+        ),
+        select_best: int = typer.Option(
+            None, help="beyond the thesis: validation starts per check; the best check's weights are tested (0: off)"
+        ),
+        select_every: int = typer.Option(None, help="training trials between --select-best checks (100)"),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -347,7 +382,8 @@ def register(groups) -> None:
                 trace_lambda=trace_lambda, n_features=n_features,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
-                gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, out=out,
+                gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, lr_final=lr_final,
+                select_best=select_best, select_every=select_every, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
