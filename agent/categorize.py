@@ -36,8 +36,8 @@ import numpy as np
 
 from agent.base import StateDict, check_state_dict
 from agent.rnnpb.imagery import (  # noqa: F401  (part of this module's API; they live with the RNNPB)
-    check_imagery_weights, classify_by_imagery, classify_by_imagined_centroids, imagery_distances, imagery_weights,
-    imagined_centroids,
+    check_imagery_precision, check_imagery_weights, classify_by_imagery, classify_by_imagined_centroids,
+    imagery_distances, imagery_precision, imagery_weights, imagined_centroids,
 )
 
 SERIES_LENGTH = 14  # Sec. 5.3.1: 14 sensor values per modality

@@ -20,6 +20,7 @@ SERIES_LENGTH = 14  # default length: a brick trial (Sec. 5.3.1)
 def imagery_distances(
     network, pbs: np.ndarray, first_inputs: np.ndarray, reference_pbs: np.ndarray,
     reference_first_inputs: np.ndarray, length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
+    precision: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N, K) distances between what `network` (an agent.rnnpb.RNNPB) imagines for each PB and for
     each reference PB: the root of the summed squared difference of the closed-loop series
@@ -30,6 +31,8 @@ def imagery_distances(
     centroid) and the first sample of that category's series.
     weights (length - 1, I), optional: each squared difference is multiplied by the weight of its
     sample and channel before summing (see imagery_weights); None = all 1.
+    precision ((length - 1) * I, (length - 1) * I), optional, instead of weights: the squared
+    distance is the Mahalanobis form under it (see imagery_precision); weights = a diagonal precision.
     """
     pbs, refs = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.atleast_2d(np.asarray(reference_pbs, dtype=np.float64))
     firsts = np.atleast_2d(np.asarray(first_inputs, dtype=np.float64))
@@ -40,8 +43,21 @@ def imagery_distances(
         raise ValueError("length must be >= 2 (a first sample and one imagined sample)")
     imagined = network.generate(pbs, length, firsts)[:, 1:]  # (N, length - 1, I)
     expected = network.generate(refs, length, ref_firsts)[:, 1:]  # (K, length - 1, I)
+    return np.sqrt(_squared_distances(imagined, expected, weights, precision))
+
+
+def _squared_distances(imagined: np.ndarray, centres: np.ndarray, weights, precision) -> np.ndarray:
+    """(N, K) weighted squared differences (or squared Mahalanobis distances under `precision`)
+    between imagined series (N, L, I) and centres (K, L, I)."""
+    if weights is not None and precision is not None:
+        raise ValueError("give imagery weights or an imagery precision, not both")
+    diff = imagined[:, None] - centres[None]  # (N, K, L, I)
+    if precision is not None:
+        flat = diff.reshape(diff.shape[0], diff.shape[1], -1)
+        p = check_imagery_precision(precision, flat.shape[2])
+        return np.einsum("nkd,de,nke->nk", flat, p, flat)
     w = np.ones(imagined.shape[1:]) if weights is None else check_imagery_weights(weights, imagined.shape[1:])
-    return np.sqrt(((imagined[:, None] - expected[None]) ** 2 * w).sum(axis=(2, 3)))
+    return (diff ** 2 * w).sum(axis=(2, 3))
 
 
 def check_imagery_weights(weights, shape: tuple[int, ...]) -> np.ndarray:
@@ -49,6 +65,47 @@ def check_imagery_weights(weights, shape: tuple[int, ...]) -> np.ndarray:
     if w.shape != tuple(shape) or not np.all(np.isfinite(w)) or not np.all(w > 0):
         raise ValueError(f"imagery weights must be positive and finite with shape {tuple(shape)}, got {w.shape}")
     return w
+
+
+def check_imagery_precision(precision, size: int) -> np.ndarray:
+    p = np.asarray(precision, dtype=np.float64)
+    if p.shape != (size, size) or not np.all(np.isfinite(p)) or not np.allclose(p, p.T):
+        raise ValueError(f"an imagery precision must be a finite symmetric ({size}, {size}) matrix, got {p.shape}")
+    return p
+
+
+def _imagined_residuals(network, pbs, first_inputs, labels, length: int) -> np.ndarray:
+    """(N, length - 1, I): each trial's imagined series minus its category's mean imagined series."""
+    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
+    if len(pbs) != len(labels) or len(pbs) < 2:
+        raise ValueError("need one label per PB, and at least two PBs")
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    residual = imagined.copy()
+    for label in np.unique(labels):
+        residual[labels == label] -= imagined[labels == label].mean(axis=0)
+    return residual
+
+
+def imagery_precision(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
+                      length: int = SERIES_LENGTH, floor: float = 1e-6) -> tuple[np.ndarray, float]:
+    """The full-covariance generalisation of imagery_weights (beyond the thesis): the inverse of the
+    pooled within-category covariance of the imagined series (flattened: (length - 1) * I values),
+    and the Ledoit-Wolf shrinkage used to estimate it (sklearn.covariance.ledoit_wolf: the sample
+    covariance shrunk towards a multiple of the identity by the intensity that minimises the
+    expected squared error, so nothing is tuned; 26 values from 80 trials need some shrinkage).
+
+    Why full: the series imagined for a category the network never stored (Exp. 2) come from a
+    2-PB family and are fitted ~15x worse than the stored ones, so they scatter along a few
+    directions correlated across samples (the PB directions); a diagonal weighting counts such a
+    direction once for every sample it moves, a full covariance once. `floor` is added to the
+    diagonal (as in imagery_weights), so that categories of one trial each still give a precision.
+    Returns (precision, shrinkage).
+    """
+    from sklearn.covariance import ledoit_wolf
+
+    residual = _imagined_residuals(network, pbs, first_inputs, labels, length)
+    covariance, shrinkage = ledoit_wolf(residual.reshape(len(residual), -1))
+    return np.linalg.inv(covariance + floor * np.eye(len(covariance))), float(shrinkage)
 
 
 def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: Sequence[str],
@@ -62,13 +119,7 @@ def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: 
     than others) count for what they are worth. `floor` keeps a sample that never varies finite.
     Normalised to mean 1, so that the distances stay on the scale of the unweighted ones.
     """
-    pbs, labels = np.atleast_2d(np.asarray(pbs, dtype=np.float64)), np.asarray(labels)
-    if len(pbs) != len(labels) or len(pbs) < 2:
-        raise ValueError("need one label per PB, and at least two PBs")
-    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
-    residual = imagined.copy()
-    for label in np.unique(labels):
-        residual[labels == label] -= imagined[labels == label].mean(axis=0)
+    residual = _imagined_residuals(network, pbs, first_inputs, labels, length)
     inverse = 1.0 / (residual.var(axis=0) + floor)
     return inverse / inverse.mean()
 
@@ -76,13 +127,14 @@ def imagery_weights(network, pbs: np.ndarray, first_inputs: np.ndarray, labels: 
 def classify_by_imagery(
     network, pbs: np.ndarray, first_inputs: np.ndarray, references: Mapping[str, np.ndarray],
     reference_first_inputs: Mapping[str, np.ndarray], length: int = SERIES_LENGTH, weights: np.ndarray | None = None,
+    precision: np.ndarray | None = None,
 ) -> list[str]:
-    """Label of each PB by the smallest (weighted) imagery distance (see imagery_distances) to a reference."""
+    """Label of each PB by the smallest (weighted / Mahalanobis) imagery distance (see imagery_distances)."""
     if not references or set(references) != set(reference_first_inputs):
         raise ValueError("references and reference_first_inputs need the same, non-empty labels")
     labels = list(references)
     d = imagery_distances(network, pbs, first_inputs, np.stack([references[k] for k in labels]),
-                          np.stack([reference_first_inputs[k] for k in labels]), length, weights)
+                          np.stack([reference_first_inputs[k] for k in labels]), length, weights, precision)
     return [labels[k] for k in np.argmin(d, axis=1)]
 
 
@@ -102,15 +154,16 @@ def imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray, label
 
 
 def classify_by_imagined_centroids(network, pbs: np.ndarray, first_inputs: np.ndarray,
-                                   centres: Mapping[str, np.ndarray], weights: np.ndarray | None = None) -> list[str]:
+                                   centres: Mapping[str, np.ndarray], weights: np.ndarray | None = None,
+                                   precision: np.ndarray | None = None) -> list[str]:
     """Label of each PB whose imagined series (from its first input) is nearest, by the (weighted)
-    squared difference, to a category's mean imagined series (imagined_centroids)."""
+    squared difference or the Mahalanobis distance under `precision` (imagery_precision), to a
+    category's mean imagined series (imagined_centroids)."""
     if not centres:
         raise ValueError("no category centres to classify against")
     labels = list(centres)
     refs = np.stack([np.asarray(centres[k], dtype=np.float64) for k in labels])  # (K, length - 1, I)
     pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
     imagined = network.generate(pbs, refs.shape[1] + 1, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
-    w = np.ones(refs.shape[1:]) if weights is None else check_imagery_weights(weights, refs.shape[1:])
-    d = ((imagined[:, None] - refs[None]) ** 2 * w).sum(axis=(2, 3))
+    d = _squared_distances(imagined, refs, weights, precision)
     return [labels[k] for k in np.argmin(d, axis=1)]

@@ -46,9 +46,15 @@ import typer
 from .categorize_dataset import (  # noqa: F401  (re-exported: the data set lives next door)
     DATASET_FORMAT, DEFAULT_DATASET, _dataset, load_dataset, record_dataset, save_dataset,
 )
-from .categorize_rules import _closed_loop_twin, _denoise, _denoise_scores, _errors, _mse, _wrong  # noqa: F401
+from .categorize_rules import (  # noqa: F401
+    _closed_loop_twin, _denoise, _denoise_scores, _errors, _exp2_rules, _mse, _wrong,
+)
 
 EXP2_TRAINED = ("light-circle", "heavy-triangle")
+# Exp. 2's rule (ours, since the third follow-up; docs/bricks.md): closed-loop recognition, the mean
+# imagined series of each category as its centre, Mahalanobis distance under the Ledoit-Wolf
+# precision of the imagined series (the diagonal "imagined_centroid_weighted" before it)
+OURS_EXP2 = "imagined_centroid_mahalanobis"
 NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
@@ -100,7 +106,7 @@ def _recognise(net, series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
 def run_exp1(data, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None) -> dict[str, Any]:
     from agent.categorize import (
         BrickClassifier, ClassifierConfig, baseline_predictions, classify_by_imagery, classify_nearest, error_rate,
-        imagery_weights,
+        imagery_precision, imagery_weights,
     )
     from services.experiments import categorize_figures as figs
     from services.tasks.categorization import save_classifier
@@ -115,10 +121,14 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path, save_classifier_path: 
     cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
     firsts, stored_firsts = data["series"][:, 0], dict(zip(labels, net.stored_first_inputs))
     weights = {mode: imagery_weights(net, p, firsts, data["labels"]) for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
+    # Side by side only (Exp. 1 keeps the diagonal weights): Exp. 2's Mahalanobis form of the imagery distance
+    precision = {mode: imagery_precision(net, p, firsts, data["labels"])[0] for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     predictions = {mode: {"pb_distance": classify_nearest(p, references),
                           "imagery": classify_by_imagery(net, p, firsts, references, stored_firsts),
                           "imagery_weighted": classify_by_imagery(net, p, firsts, references, stored_firsts,
-                                                                  weights=weights[mode])}
+                                                                  weights=weights[mode]),
+                          "imagery_mahalanobis": classify_by_imagery(net, p, firsts, references, stored_firsts,
+                                                                     precision=precision[mode])}
                    for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     baselines = baseline_predictions(protos, labels, data["series"], seed)
     # Fig. 5.13: the prototypes fed one after the other, PB carried over (continuous recognition)
@@ -201,10 +211,7 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
 
 
 def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
-    from agent.categorize import (
-        centroids, classify_by_imagery, classify_by_imagined_centroids, classify_nearest, error_rate, imagery_weights,
-        imagined_centroids,
-    )
+    from agent.categorize import centroids, classify_nearest, error_rate
     from services.experiments import categorize_figures as figs
 
     net, training, labels, protos = _exp2_network(data, seed, max_epochs, out)
@@ -216,24 +223,14 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
     firsts = data["series"][:, 0]
     cl_pbs, cl_steps, cl_settled, cl_wall = _recognise(_closed_loop_twin(net), data["series"])
 
-    def label(subject: np.ndarray, subject_firsts: np.ndarray, p: np.ndarray, keep: np.ndarray) -> dict[str, list[str]]:
-        """The rules against the centroids (and mean first samples, imagery weights) of the trials in `keep`."""
-        centres = centroids(p[keep], true[keep])
-        starts = {k: firsts[keep & (true == k)].mean(axis=0) for k in centres}
-        weights = imagery_weights(net, p[keep], firsts[keep], true[keep])
-        imagined = imagined_centroids(net, p[keep], firsts[keep], true[keep])
-        return {"pb_distance": classify_nearest(subject, centres),
-                "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts),
-                "imagery_weighted": classify_by_imagery(net, subject, subject_firsts, centres, starts, weights=weights),
-                "imagined_centroid_weighted": classify_by_imagined_centroids(net, subject, subject_firsts, imagined,
-                                                                             weights)}
-
-    predictions, loo_predictions = {}, {}
+    predictions, loo_predictions, shrinkage = {}, {}, {}
     for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)):
-        predictions[mode] = label(p, firsts, p, np.ones(len(true), dtype=bool))
+        predictions[mode], shrinkage[mode] = _exp2_rules(net, true, firsts, p, firsts, p, np.ones(len(true), dtype=bool))
         # Beyond the thesis: leave-one-out centroids (a trial does not pull its own centre)
-        rows = [label(p[i:i + 1], firsts[i:i + 1], p, np.arange(len(true)) != i) for i in range(len(true))]
+        rows = [_exp2_rules(net, true, firsts, p[i:i + 1], firsts[i:i + 1], p, np.arange(len(true)) != i)[0]
+                for i in range(len(true))]
         loo_predictions[mode] = {rule: [row[rule][0] for row in rows] for rule in predictions[mode]}
+    ours = predictions["closed_loop"][OURS_EXP2]
     centres = centroids(pbs, true)
     predicted = predictions["open_loop"]["pb_distance"]
     loo = loo_predictions["open_loop"]["pb_distance"]
@@ -243,8 +240,8 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
                   "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
                   pbs, true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  "Exp. 2, closed-loop recognition, labels by weighted distance to the mean imagined series", cl_pbs, true,
-                  predictions["closed_loop"]["imagined_centroid_weighted"], dict(zip(EXP2_TRAINED, net.stored_pb)),
+                  "Exp. 2, closed-loop recognition, labels by Mahalanobis distance to the mean imagined series", cl_pbs,
+                  true, ours, dict(zip(EXP2_TRAINED, net.stored_pb)),
                   centres=centroids(cl_pbs, true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    "Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)", protos[star], generated)
@@ -256,10 +253,13 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
         "error_rate": error_rate(predicted, true),
         "leave_one_out_error_rate": error_rate(loo, true),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
-        "ours_error_rate": error_rate(predictions["closed_loop"]["imagined_centroid_weighted"], true),
+        "ours_rule": f"closed_loop/{OURS_EXP2}", "ours_error_rate": error_rate(ours, true),
+        "ours_leave_one_out_error_rate": error_rate(loo_predictions["closed_loop"][OURS_EXP2], true),
+        "imagery_precision_shrinkage": shrinkage,
         "methods": _errors(predictions, true), "methods_leave_one_out": _errors(loo_predictions, true),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
-        "ours_misclassified": _wrong(predictions["closed_loop"]["imagined_centroid_weighted"], true),
+        "ours_misclassified": _wrong(ours, true),
+        "diagonal_ours_misclassified": _wrong(predictions["closed_loop"]["imagined_centroid_weighted"], true),
         "closed_loop_recognition_steps_mean": float(np.mean(cl_steps)),
         "closed_loop_recognition_unsettled": int(np.sum(~cl_settled)), "closed_loop_recognition_wall_seconds": cl_wall,
         "closed_loop_trial_pbs": cl_pbs.tolist(),

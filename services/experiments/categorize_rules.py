@@ -1,5 +1,5 @@
 """Helpers of `enact experiment categorize` (services/experiments/categorize.py): error tables,
-the closed-loop twin of a network, batched de-noising (Ch. 6)."""
+the closed-loop twin of a network, batched de-noising (Ch. 6), Exp. 2's labelling rules."""
 
 from __future__ import annotations
 
@@ -48,3 +48,27 @@ def _denoise_scores(net, pbs, series, true, rule: str, labels, clean_of) -> dict
     return {"accuracy": float(np.mean([labels[i] == t for i, t in zip(index, true)])),
             "mse_noisy": float(np.mean([_mse(s, clean_of[t]) for s, t in zip(series, true)])),
             "mse_denoised": float(np.mean([_mse(c, clean_of[t]) for c, t in zip(clean, true)]))}
+
+
+def _exp2_rules(net, true, firsts, subject, subject_firsts, p, keep) -> tuple[dict[str, list[str]], float]:
+    """Exp. 2: label the PBs `subject` (first samples `subject_firsts`) by every rule, against the
+    centres (centroid PBs, mean first samples, mean imagined series) and the imagery weights /
+    precision of the trials in `keep` (their PBs p[keep], labels true[keep]). Returns the labels
+    per rule and the Ledoit-Wolf shrinkage of the precision."""
+    from agent.categorize import (
+        centroids, classify_by_imagery, classify_by_imagined_centroids, classify_nearest, imagery_precision,
+        imagery_weights, imagined_centroids,
+    )
+
+    centres = centroids(p[keep], true[keep])
+    starts = {k: firsts[keep & (true == k)].mean(axis=0) for k in centres}
+    weights = imagery_weights(net, p[keep], firsts[keep], true[keep])
+    precision, shrinkage = imagery_precision(net, p[keep], firsts[keep], true[keep])
+    imagined = imagined_centroids(net, p[keep], firsts[keep], true[keep])
+    return {"pb_distance": classify_nearest(subject, centres),
+            "imagery": classify_by_imagery(net, subject, subject_firsts, centres, starts),
+            "imagery_weighted": classify_by_imagery(net, subject, subject_firsts, centres, starts, weights=weights),
+            "imagined_centroid_weighted": classify_by_imagined_centroids(net, subject, subject_firsts, imagined,
+                                                                         weights),
+            "imagined_centroid_mahalanobis": classify_by_imagined_centroids(net, subject, subject_firsts, imagined,
+                                                                            precision=precision)}, shrinkage

@@ -292,3 +292,50 @@ def test_imagined_centroids_are_the_mean_imagined_series(tiny):
         cat.classify_by_imagined_centroids(net, pbs, firsts, {})
     with pytest.raises(ValueError, match="one label per PB"):
         cat.imagined_centroids(net, pbs, firsts, names[:-1])
+
+
+def _ledoit_wolf_by_hand(x: np.ndarray) -> tuple[np.ndarray, float]:
+    """Ledoit & Wolf (2004) shrinkage towards mu * I for centred rows x (n, p), written out."""
+    n, p = x.shape
+    sample = x.T @ x / n
+    mu = np.trace(sample) / p
+    delta = np.sum((sample - mu * np.eye(p)) ** 2) / p  # ||S - mu I||^2, normalised by p
+    beta = np.sum([np.sum((np.outer(r, r) - sample) ** 2) for r in x]) / n ** 2 / p
+    shrinkage = min(beta, delta) / delta
+    return (1 - shrinkage) * sample + shrinkage * mu * np.eye(p), shrinkage
+
+
+def test_imagery_precision_is_the_shrunk_inverse_within_category_covariance(tiny):
+    classifier, sequences, labels = tiny
+    net = classifier.network
+    names, pbs, firsts = recognised_noisy_copies(tiny, copies=4, seed=3)
+    precision, shrinkage = cat.imagery_precision(net, pbs, firsts, names)
+    assert precision.shape == (26, 26) and 0 < shrinkage <= 1
+    imagined = net.generate(pbs, 14, firsts)[:, 1:]
+    means = {k: imagined[np.asarray(names) == k].mean(axis=0) for k in labels}
+    residual = (imagined - np.stack([means[k] for k in names])).reshape(len(names), -1)
+    covariance, by_hand = _ledoit_wolf_by_hand(residual - residual.mean(axis=0))
+    assert shrinkage == pytest.approx(by_hand)
+    np.testing.assert_allclose(precision @ (covariance + 1e-6 * np.eye(26)), np.eye(26), atol=1e-6)
+    # the Mahalanobis form under a diagonal precision is the weighted distance
+    weights = cat.imagery_weights(net, pbs, firsts, names)
+    ref_pbs = np.stack([classifier.references[k] for k in labels])
+    np.testing.assert_allclose(
+        cat.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], precision=np.diag(weights.reshape(-1))),
+        cat.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], weights=weights))
+    centres = cat.imagined_centroids(net, pbs, firsts, names)
+    d = cat.imagery_distances(net, pbs, firsts, np.stack([classifier.references[k] for k in labels]),
+                              sequences[:, 0], precision=precision)
+    flat = imagined.reshape(len(names), -1)
+    refs = net.generate(ref_pbs, 14, sequences[:, 0])[:, 1:].reshape(len(labels), -1)
+    diff = flat[3] - refs[1]
+    assert d[3, 1] == pytest.approx(np.sqrt(diff @ precision @ diff))
+    assert cat.classify_by_imagined_centroids(net, pbs, firsts, centres, precision=precision) == names
+    with pytest.raises(ValueError, match="not both"):
+        cat.classify_by_imagined_centroids(net, pbs, firsts, centres, weights, precision)
+    with pytest.raises(ValueError, match="symmetric"):
+        cat.classify_by_imagined_centroids(net, pbs, firsts, centres, precision=np.eye(25))
+    with pytest.raises(ValueError, match="symmetric"):
+        cat.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], precision=np.triu(np.ones((26, 26))))
+    with pytest.raises(ValueError, match="one label per PB"):
+        cat.imagery_precision(net, pbs, firsts, names[:-1])

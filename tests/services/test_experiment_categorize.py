@@ -67,7 +67,9 @@ def test_experiments_write_json_and_figures(recorded):
     two = json.loads((out / "categorize-exp2.json").read_text())
     assert two["trained"] == ["light-circle", "heavy-triangle"] and 0.0 <= two["error_rate"] <= 1.0
     rules = {"pb_distance", "imagery", "imagery_weighted"}
-    for result, extra, ours in ((one, set(), "imagery_weighted"), (two, {"imagined_centroid_weighted"}, "imagined_centroid_weighted")):
+    exp2_extra = {"imagined_centroid_weighted", "imagined_centroid_mahalanobis"}
+    for result, extra, ours in ((one, {"imagery_mahalanobis"}, "imagery_weighted"),
+                                (two, exp2_extra, "imagined_centroid_mahalanobis")):
         # both recognition modes x every distance; the headline entries agree
         assert set(result["methods"]) == {"open_loop", "closed_loop"}
         assert all(set(r) == rules | extra for r in result["methods"].values())
@@ -76,6 +78,10 @@ def test_experiments_write_json_and_figures(recorded):
         assert result["methods"]["closed_loop"][ours] == result["ours_error_rate"]
         assert len(result["closed_loop_trial_pbs"]) == 8
     assert set(two["methods_leave_one_out"]) == {"open_loop", "closed_loop"}
+    assert two["ours_rule"] == "closed_loop/imagined_centroid_mahalanobis"
+    assert two["methods_leave_one_out"]["closed_loop"]["imagined_centroid_mahalanobis"] == \
+        two["ours_leave_one_out_error_rate"]
+    assert set(two["imagery_precision_shrinkage"]) == {"open_loop", "closed_loop"}
     three = json.loads((out / "categorize-exp3.json").read_text())
     assert set(three["conditions"]) == {"vision", "both"}
     assert all(0.0 <= level["linear_separability"] <= 1.0 for level in three["conditions"]["both"])
