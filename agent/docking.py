@@ -55,6 +55,12 @@ class DockingConfig:
       eligibility traces for Q (replacing traces, softened for the softmax state s). From 2 m the
       walk needs ~19 steps, so with one-step SARSA the reward creeps back one state per visit;
       with traces one rewarded trial updates the whole path. W keeps its one-step rule (3.8/3.16).
+    * `lr_final`, `lr_decay_start`, `lr_decay_trials` (not in the thesis; lr_final = 1 is its
+      constant rates): after `lr_decay_start` learning episodes both rates fall linearly to
+      `lr_final` times their value over the next `lr_decay_trials` episodes, then stay there, so a
+      lifelong learner keeps learning at the lower rate. With constant rates the greedy policy of
+      a complex run swings by up to 20 points between checks 100 trials apart and can collapse in
+      the last 100 (docs/results.md, follow-up 3): stochastic-approximation step sizes let it settle.
     """
 
     n_inputs: int = 320  # 32 x 10 pixel image (Sec. 3.2)
@@ -71,6 +77,9 @@ class DockingConfig:
     q_init_scale: float = 0.01
     normalize_input: bool = False  # deviation: I scaled to length 1, so h_j = cos(W_j, I)
     trace_lambda: float = 0.0  # deviation if > 0: SARSA(lambda) traces for Q; 0 is the thesis's SARSA
+    lr_final: float = 1.0  # deviation if < 1: rates decay to this fraction (see above)
+    lr_decay_start: int = 0  # learning episodes before the decay begins
+    lr_decay_trials: int = 0  # episodes over which it falls to lr_final (0: at once)
 
     def __post_init__(self) -> None:
         for name in ("n_inputs", "n_features", "n_actions"):
@@ -91,6 +100,12 @@ class DockingConfig:
                 raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma!r}")
+        if not 0.0 <= self.lr_final <= 1.0:
+            raise ValueError(f"lr_final must lie in [0, 1], got {self.lr_final!r}")
+        for name in ("lr_decay_start", "lr_decay_trials"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
         if not 0.0 <= self.trace_lambda <= 1.0:
             raise ValueError(f"trace_lambda must lie in [0, 1], got {self.trace_lambda!r}")
         if self.rule not in ("nonlocal", "local"):
@@ -171,6 +186,15 @@ def rectify_normalize(W: np.ndarray, fallback: np.ndarray | None = None) -> np.n
     return W / norms[:, None]
 
 
+def rate_factor(episode: int, decay_start: int, decay_trials: int, lr_final: float) -> float:
+    """Multiplier of both learning rates in learning episode `episode` (0-based): 1 before
+    `decay_start`, then linear down to `lr_final`, reached at episode decay_start + decay_trials."""
+    if lr_final == 1.0 or episode < decay_start:
+        return 1.0
+    progress = 1.0 if decay_trials <= 0 else min(1.0, (episode - decay_start) / decay_trials)
+    return 1.0 - (1.0 - lr_final) * progress
+
+
 def sample_action(probs: np.ndarray, rng: np.random.Generator) -> int:
     """Draw an action index from `probs` (inverse CDF; cheaper than rng.choice)."""
     cumulative = np.cumsum(probs)
@@ -244,6 +268,7 @@ class DockingAgent:
         self._pending_input = np.zeros(c.n_inputs)
         self._pending_action = -1  # -1: no episode in progress
         self.trace_Q = np.zeros_like(self.Q)  # eligibility of each (action, feature) for Q
+        self.episodes_learned = 0  # episodes begun with learning on: the clock of the rate decay
         self.last_delta = 0.0  # for diagnostics only
 
     # -- protocol --------------------------------------------------------------------------
@@ -254,6 +279,8 @@ class DockingAgent:
         self._pending_input = I
         self.trace_Q[:] = 0.0  # traces never cross an episode boundary
         self._pending_action = action
+        if self.learning:
+            self.episodes_learned += 1
         return action
 
     def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
@@ -288,12 +315,15 @@ class DockingAgent:
             "pending_input": self._pending_input.copy(),
             "pending_action": np.array([self._pending_action], dtype=np.int64),
             "trace_Q": self.trace_Q.copy(),
+            "episodes_learned": np.array([self.episodes_learned], dtype=np.int64),
             "rng_state": rng_state(self.rng),
         }
 
     def load_state_dict(self, state: StateDict) -> None:
         if "trace_Q" not in state:  # a checkpoint from before the traces existed: no trace pending
             state = {**state, "trace_Q": np.zeros_like(self.Q)}
+        if "episodes_learned" not in state:  # from before the rate decay: its clock starts again
+            state = {**state, "episodes_learned": np.array([0], dtype=np.int64)}
         check_state_dict(self.state_dict(), state)
         W = np.asarray(state["W"], dtype=np.float64)
         Q = np.asarray(state["Q"], dtype=np.float64)
@@ -304,11 +334,15 @@ class DockingAgent:
             raise ValueError("state W must be non-negative with rows of length 1")
         if not -1 <= pending_action < self.config.n_actions:
             raise ValueError(f"state pending_action {pending_action} out of range")
+        episodes_learned = int(np.asarray(state["episodes_learned"])[0])
+        if episodes_learned < 0:
+            raise ValueError(f"state episodes_learned {episodes_learned} is negative")
         load_rng_state(self.rng, state["rng_state"])
         self.W, self.Q = W.copy(), Q.copy()
         self._pending_input = np.asarray(state["pending_input"], dtype=np.float64).copy()
         self._pending_action = pending_action
         self.trace_Q = np.asarray(state["trace_Q"], dtype=np.float64).copy()
+        self.episodes_learned = episodes_learned
 
     def hyperparameters(self) -> dict[str, Any]:
         return asdict(self.config)
@@ -357,6 +391,8 @@ class DockingAgent:
 
     def _learn(self, reward: float, v_next: float) -> None:
         c = self.config
+        factor = rate_factor(self.episodes_learned - 1, c.lr_decay_start, c.lr_decay_trials, c.lr_final)
+        lr_q, lr_w = c.lr_q * factor, c.lr_w * factor
         I, action = self._pending_input, self._pending_action
         s = features(self.W, I, c.beta_s)
         v = value(self.Q, s, action)
@@ -376,10 +412,10 @@ class DockingAgent:
             self.trace_Q *= c.gamma * c.trace_lambda
             self.trace_Q *= 1.0 - s
             self.trace_Q[action] += s
-            self.Q += c.lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
+            self.Q += lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
         else:
-            self.Q[action] += c.lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
-        self._update_W(c.lr_w * row_coefficient, I)
+            self.Q[action] += lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+        self._update_W(lr_w * row_coefficient, I)
 
     def _update_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> None:
         """W += outer(row_coefficient, I), then rectify_normalize, touching only rows that move.

@@ -169,14 +169,12 @@ def evaluate(
 
 def run_docking(run: DockingRun) -> dict[str, Any]:
     """Train, test, write JSON and figures; returns the JSON's content."""
-    from dataclasses import replace
-
     import gymnasium as gym
     import numpy as np
 
     import sim  # noqa: F401  (registers enact/Docking-v0)
     from agent.docking import DockingAgent, DockingConfig
-    from services.experiments.docking_selection import BestPolicy, rate_factor
+    from services.experiments.docking_selection import BestPolicy
     from services.experiments.docking_plots import plot_learning, plot_receptive_fields, plot_trajectories
     from services.tasks.docking import GatedCurriculum
 
@@ -192,6 +190,11 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
                              ("normalize_input", run.normalize_input))
         if value is not None
     }
+    curriculum = run.scenario == "complex"
+    full_size_trial = int(run.curriculum_fraction * run.train_trials) if curriculum else 0
+    if run.lr_final < 1.0:  # decay from full size, reaching lr_final at the last training trial
+        overrides.update(lr_final=run.lr_final, lr_decay_start=full_size_trial,
+                         lr_decay_trials=max(run.train_trials - 1 - full_size_trial, 0))
     config = DockingConfig(
         n_features=run.n_features or (4 if run.scenario == "simple" else 36),
         n_actions=int(train_env.action_space.n),
@@ -204,7 +207,6 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         yaw_std = run.view_yaw_std if run.view_yaw_std is not None else (0.15 if run.turn_actions else 0.05)
         views, _ = train_env.sample_views(run.w_init_views, seed=VIEW_SEED_BASE + run.seed, yaw_std=yaw_std)
         agent.init_features_from_views(views)
-    curriculum = run.scenario == "complex"
     test_difficulty = 1.0 if curriculum else None
     timer = _Timer()
 
@@ -216,16 +218,12 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     if curriculum and run.curriculum == "gated":  # linear floor: full size by the same trial
         gate = GatedCurriculum(run.gate_success, run.gate_window, run.gate_step,
                                int(run.curriculum_fraction * run.train_trials))
-    full_size_trial = int(run.curriculum_fraction * run.train_trials) if curriculum else 0
     selector = None
     if run.select_best:
         selector = BestPolicy(run.select_every, max(full_size_trial, run.select_every), run.train_trials)
     validation_trials = 0
     train_env.reset(seed=run.seed)  # seeds the training start poses; later resets continue
     for trial in range(run.train_trials):
-        if run.lr_final < 1.0:
-            factor = rate_factor(trial, run.train_trials, full_size_trial, run.lr_final)
-            agent.config = replace(config, lr_q=config.lr_q * factor, lr_w=config.lr_w * factor)
         difficulty = None
         if gate is not None:
             difficulty = gate.difficulty
@@ -251,7 +249,6 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
             validation_trials += len(checked)
             selector.offer(trial + 1, sum(e["success"] for e in checked) / len(checked), agent.W, agent.Q)
     trained = len(train_log)
-    agent.config = config
     selected = selector.restore(agent) if selector is not None else None
 
     test = evaluate(eval_env, agent, timer, run.test_trials, TEST_SEED_BASE, test_difficulty)

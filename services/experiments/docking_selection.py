@@ -6,10 +6,10 @@ collapse within the last 100 trials (0.93 -> 0.31, turn actions, seed 2), becaus
 of Q flips the argmax in a state that many far starts pass through. Two remedies, each an option
 of `DockingRun`:
 
-* `rate_factor`: once the start region has reached full size, both learning rates decay linearly
-  to `lr_final` times their value at the last trial (stochastic-approximation step sizes: the
-  estimate settles instead of chattering). `lr_final = 1` is the thesis's constant rate.
-* `BestPolicy`: from the same trial on, every `every` trials the frozen network is tried on a
+* `--lr-final`: once the start region has reached full size, both learning rates decay linearly
+  to `lr_final` times their value at the last trial (`DockingConfig.lr_final` and its decay
+  clock, in the learner, so the services path has it too). `lr_final = 1` is the thesis's.
+* `BestPolicy` (here): once the region has reached full size, every `every` trials the frozen network is tried on a
   fixed set of validation starts (seeded apart from training and test starts); at the end the
   weights of the best check are restored (ties go to the later check). Validation trials do not
   learn and are counted separately in the JSON; the test starts stay unseen.
@@ -20,18 +20,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
-
-def rate_factor(trial: int, train_trials: int, decay_start: int, lr_final: float) -> float:
-    """Multiplier of the learning rates at `trial` (0-based): 1 before `decay_start`, then linear
-    down to `lr_final` at the last trial."""
-    if not 0.0 <= lr_final <= 1.0:
-        raise ValueError(f"lr_final must lie in [0, 1], got {lr_final}")
-    if trial < decay_start or lr_final == 1.0:
-        return 1.0
-    span = max(train_trials - 1 - decay_start, 1)
-    progress = min(1.0, (trial - decay_start) / span)
-    return 1.0 - (1.0 - lr_final) * progress
 
 
 class BestPolicy:

@@ -1,11 +1,11 @@
-"""Feature-unit start from real views (agent/docking.py, beyond the thesis): spherical k-means."""
+"""Beyond-the-thesis options of agent/docking.py: feature units started on views (spherical k-means), rate decay."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from agent.docking import DockingAgent, DockingConfig, features, view_prototypes
+from agent.docking import DockingAgent, DockingConfig, features, rate_factor, value, view_prototypes
 
 
 def clustered_views(rng: np.random.Generator, centres: np.ndarray, per_cluster: int) -> np.ndarray:
@@ -118,3 +118,45 @@ def test_a_state_without_traces_still_loads():
     restored.load_state_dict(state)
     np.testing.assert_array_equal(restored.Q, agent.Q)
     assert not restored.trace_Q.any()
+
+
+def test_rate_factor_holds_then_falls_linearly_to_the_final_fraction():
+    factors = [rate_factor(t, 1000, 999, 0.1) for t in range(2000)]
+    assert factors[:1001] == [1.0] * 1001
+    assert factors[1500] == pytest.approx(1.0 - 0.9 * 500 / 999)
+    assert factors[1999] == pytest.approx(0.1) and rate_factor(5000, 1000, 999, 0.1) == pytest.approx(0.1)
+    assert all(a >= b for a, b in zip(factors, factors[1:]))
+    assert rate_factor(5000, 0, 10, 1.0) == 1.0  # the thesis's constant rates
+    assert rate_factor(3, 3, 0, 0.25) == 0.25  # no decay span: the final rate at once
+
+
+def test_rate_decay_scales_both_updates_by_episode_and_survives_a_checkpoint():
+    rng = np.random.default_rng(12)
+    inputs = rng.uniform(0, 1, (6, 320))
+    base = dict(n_features=5, lr_q=0.4, lr_w=0.5)
+    decayed = DockingAgent(DockingConfig(**base, lr_final=0.25, lr_decay_start=1, lr_decay_trials=0), seed=2)
+    reference = DockingAgent(DockingConfig(**base), seed=2)
+    for agent in (decayed, reference):  # episode 0: full rates in both, same draws
+        agent.begin_episode(inputs[0])
+        agent.step(1.0, inputs[1], True, False)
+    np.testing.assert_array_equal(decayed.Q, reference.Q)
+    assert decayed.episodes_learned == 1
+    restored = DockingAgent(decayed.config, seed=99)
+    restored.load_state_dict(decayed.state_dict())
+    assert restored.episodes_learned == 1
+    Q, W = restored.Q.copy(), restored.W.copy()
+    action = restored.begin_episode(inputs[2])  # episode 1: quarter rates
+    restored.step(1.0, inputs[3], True, False)
+    s = features(W, restored._check_obs(inputs[2]), 100.0)
+    delta = 1.0 - value(Q, s, action)
+    np.testing.assert_allclose(restored.Q[action], Q[action] + 0.25 * 0.4 * delta * s)
+    restored.learning = False  # test episodes do not advance the clock
+    restored.begin_episode(inputs[4])
+    assert restored.episodes_learned == 2
+    old = {k: v for k, v in decayed.state_dict().items() if k != "episodes_learned"}
+    restored.load_state_dict(old)  # a checkpoint from before the decay existed: clock at 0
+    assert restored.episodes_learned == 0
+    with pytest.raises(ValueError, match="lr_final"):
+        DockingConfig(lr_final=1.5)
+    with pytest.raises(ValueError, match="lr_decay_start"):
+        DockingConfig(lr_decay_start=-1)

@@ -6,18 +6,7 @@ import numpy as np
 import pytest
 
 from services.experiments.docking import DockingRun, run_docking
-from services.experiments.docking_selection import BestPolicy, rate_factor
-
-
-def test_rate_factor_is_constant_until_full_size_then_linear_to_the_final_fraction():
-    factors = [rate_factor(t, 2000, 1000, 0.1) for t in range(2000)]
-    assert factors[:1001] == [1.0] * 1001
-    assert factors[-1] == pytest.approx(0.1)
-    assert factors[1500] == pytest.approx(1.0 - 0.9 * 500 / 999)
-    assert all(a >= b for a, b in zip(factors, factors[1:]))
-    assert rate_factor(1999, 2000, 1000, 1.0) == 1.0  # the thesis's constant rates
-    with pytest.raises(ValueError, match="lr_final"):
-        rate_factor(0, 10, 0, 1.5)
+from services.experiments.docking_selection import BestPolicy
 
 
 def test_best_policy_keeps_a_copy_of_the_best_weights_and_prefers_the_later_of_ties():
@@ -49,6 +38,7 @@ def test_complex_run_checks_from_full_size_and_tests_the_selected_weights(tmp_pa
     assert result["validation_trials"] == 6
     best = max(c["success_rate"] for c in checks)
     assert result["selected_trial"] == max(c["trial"] for c in checks if c["success_rate"] == best)
-    assert result["config"]["lr_q"] == 0.1  # the recorded config is the base one, not the decayed end
+    config = result["config"]  # the decay runs from full size to the last training trial
+    assert (config["lr_final"], config["lr_decay_start"], config["lr_decay_trials"]) == (0.0, 6, 5)
     with pytest.raises(ValueError, match="lr_final"):
         DockingRun(scenario="complex", lr_final=2.0)
