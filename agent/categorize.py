@@ -16,7 +16,8 @@ A trial is a bi-modal series of T = 14 samples, one per movement of the motor se
   0.05-0.1, so a step in PB space means very different things in different places; the imagined
   series measure it in sensor units. Weighted by the inverse spread of the imaginations per
   sample and channel (`imagery_weights`), and, for Exp. 2, against the mean imagined series of
-  each category (`imagined_centroids`). These live in agent/rnnpb/imagery.py, imported here.
+  each category (`imagined_centroids`) under the full within-category precision of the imagined
+  series (`imagery_precision`). These live in agent/rnnpb/imagery.py, imported here.
 * Baselines (Sec. 5.4.2): an MLP 28-14-1 and scikit-learn's SVC with default parameters, both
   trained on the prototypes, as in the thesis. A trial's feature vector is its 14 visual values
   followed by its 14 proprioceptive values (28). The single output of the thesis's 28-14-1 MLP

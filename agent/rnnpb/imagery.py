@@ -5,7 +5,9 @@ in closed loop with the PB clamped (`RNNPB.generate`), from a given first sample
 1 .. length - 1. Used by the brick categorization (agent/categorize.py, docs/bricks.md), where the
 learned PB map is very uneven (circle and star prototypes ~0.02 apart, a trial's PB scattering
 0.05-0.1), so a step in PB space means very different things in different places; the imagined
-series measure it in sensor units. `network` is an agent.rnnpb.RNNPB.
+series measure it in sensor units. The squared differences can be weighted per sample and
+channel (`imagery_weights`, a diagonal Mahalanobis distance) or put under a full precision matrix
+(`imagery_precision`, Ledoit-Wolf). `network` is an agent.rnnpb.RNNPB.
 """
 
 from __future__ import annotations

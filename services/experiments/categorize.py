@@ -21,9 +21,11 @@ experiment categorize (reads the data set, records it first if the file is missi
 
 Beyond the thesis, Exp. 1 and 2 also recognise every trial in closed loop (recognition by
 generation, agent/rnnpb/recognition.py) and label it by the imagery distance as well as by the PB
-distance (agent/categorize.py); `methods` in the JSON holds all four error rates
-(open_loop / closed_loop x pb_distance / imagery); `error_rate` stays the thesis's rule (open-loop
-recognition, Euclidean PB distance), `closed_loop_imagery_error_rate` is ours.
+distance (agent/categorize.py); `methods` in the JSON holds every error rate (open_loop /
+closed_loop x pb_distance / imagery / its weighted and Mahalanobis forms); `error_rate` stays the
+thesis's rule (open-loop recognition, Euclidean PB distance), `ours_error_rate` is ours: in
+Exp. 1 the weighted imagery distance to the stored prototypes, in Exp. 2 (`ours_rule`) the
+Mahalanobis distance to each category's mean imagined series (OURS_EXP2, docs/bricks.md).
 
 `--exp 1 --save-classifier PATH` also writes the slim classifier file a `categorization` task
 loads by default (services/tasks/models/, services/experiments/categorize_classifier.py);
