@@ -53,7 +53,8 @@ def preset_params(preset: str | None) -> dict[str, Any]:
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
     task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
-                 "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
+                 "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step",
+                 "lr_final")  # the decay's start and span follow from the trial counts (run_docking_service)
     protocol_only = ("stop_when_perfect", "probe_trials")  # the in-process loop's, not the learner's
     unknown = sorted(set(PRESETS[preset]) - set(task_keys) - set(protocol_only))
     if unknown:
@@ -78,6 +79,9 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
             params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset)}
             if scenario == "complex":
                 params["curriculum_trials"] = max(1, train_trials // 2)
+            if params.get("lr_final", 1.0) < 1.0:  # as in-process: from full size to the last training trial
+                start = params.get("curriculum_trials", 0)
+                params.update(lr_decay_start=start, lr_decay_trials=max(train_trials - 1 - start, 0))
             response = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-train", "params": params,
                                                    "seed": seed})
             response.raise_for_status()

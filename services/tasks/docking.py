@@ -11,7 +11,9 @@ Params (POST /tasks): `scenario` ("simple" | "complex"), `turn_actions` (bool), 
 (complex only: episodes over which the start region grows to full size; with the gated
 curriculum, the linear floor). Beyond the thesis: `w_init_views` (int: the agent side renders that
 many views over the start region, with its own DockingEnv, and starts W on their prototypes) and
-`curriculum` ("linear" | "gated", with `gate_success`, `gate_window`, `gate_step`).
+`curriculum` ("linear" | "gated", with `gate_success`, `gate_window`, `gate_step`), and the rate
+decay `lr_final` (fraction in [0, 1]), `lr_decay_start`, `lr_decay_trials` (learning episodes; see
+`agent.docking.DockingConfig`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from services.tasks.base import StreamSpec, TaskKind, known_params
 
 _SCENARIOS = ("simple", "complex")
 _LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread",
-                 "normalize_input", "trace_lambda")
+                 "normalize_input", "trace_lambda", "lr_final", "lr_decay_start", "lr_decay_trials")
 _WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
 VIEW_SEED_BASE = 3_000_000  # as in services/experiments/docking.py
 
@@ -56,6 +58,12 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
     if "trace_lambda" in out and (not isinstance(out["trace_lambda"], (int, float))
                                   or isinstance(out["trace_lambda"], bool) or not 0 <= out["trace_lambda"] <= 1):
         raise ValueError("trace_lambda must be a number in [0, 1]")
+    if "lr_final" in out and (not isinstance(out["lr_final"], (int, float)) or isinstance(out["lr_final"], bool)
+                              or not 0 <= out["lr_final"] <= 1):
+        raise ValueError("lr_final must be a number in [0, 1]")
+    for key in ("lr_decay_start", "lr_decay_trials"):
+        if key in out and (not isinstance(out[key], int) or isinstance(out[key], bool) or not 0 <= out[key] <= 10**9):
+            raise ValueError(f"{key} must be a non-negative integer")
     if "normalize_input" in out and not isinstance(out["normalize_input"], bool):
         raise ValueError("normalize_input must be a boolean")
     if "w_init_spread" in out and (not isinstance(out["w_init_spread"], (int, float))

@@ -73,3 +73,13 @@ def test_gated_curriculum_wrapper_grows_on_success_only():
     for _ in range(5):
         linear.reset()
     assert linear.env.difficulties == [0.25, 0.5, 0.75, 1.0, 1.0]
+
+
+def test_rate_decay_params_reach_the_learner_and_bad_ones_are_refused():
+    params = check_params({"scenario": "complex", "lr_final": 0.1, "lr_decay_start": 1000, "lr_decay_trials": 999})
+    config = make_learner(params, seed=0).config
+    assert (config.lr_final, config.lr_decay_start, config.lr_decay_trials) == (0.1, 1000, 999)
+    for bad in ({"lr_final": 1.5}, {"lr_final": True}, {"lr_final": "0.1"}, {"lr_decay_start": -1},
+                {"lr_decay_trials": 2.5}, {"lr_decay_start": False}):
+        with pytest.raises(ValueError):
+            check_params({"scenario": "complex", **bad})
