@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.docking import DockingAgent, DockingConfig, features, rate_factor, value, view_prototypes
+from agent.docking import DockingAgent, DockingConfig, features, rate_factor, value
+from agent.docking_views import view_prototypes
 
 
 def clustered_views(rng: np.random.Generator, centres: np.ndarray, per_cluster: int) -> np.ndarray:
