@@ -7,6 +7,13 @@ the activation (Eq. 4.20); a second pair with the same relative position is the 
 incremental update (Eq. 4.21). Phase 2 (Eq. 4.22-4.26) freezes W and learns Q by RL with
 beta_a = 10.
 
+Reading decisions (docs/reaching.md lists them all): the state RL sees is Eq. 4.20 at the final
+sigma, i.e. h at the winner (`rl_state` "activation", default, as written), or, as an option, the
+winner as a one-hot state ("winner": the canonical tabular RL over the learned states that the
+"Weights RL" count of Table 4.1, states x actions, also fits). Sigma falls linearly over the whole
+phase (`sigma_decay_fraction` 1.0, default) or, as an option, over its first fraction and then
+stays at sigma_end ("linearly reduced to 0.01 during learning" does not say when it gets there).
+
 Eq. 4.21 moves *every* weight of unit i towards the one-hot target, a dense update. We keep
 W_i = c_i * U_i with one scale c_i per unit: the decay (1 - eps s_i) multiplies c_i, and the
 target adds eps s_i / c_i to one entry of U_i. That is exact and O(units) per iteration; the
@@ -25,6 +32,9 @@ from agent.reaching.common import check_positive, check_runs, sample_softmax, un
 THESIS_SOM_ITERATIONS = {4: 2_000, 9: 20_000, 16: 100_000, 25: 200_000}
 
 
+RL_STATES = ("activation", "winner")
+
+
 def default_som_iterations(cells: int) -> int:
     """The thesis's budget where it gives one, else 400 * cells^2 (its 4x4 and 5x5 ratio)."""
     return THESIS_SOM_ITERATIONS.get(cells, 400 * cells * cells)
@@ -38,7 +48,9 @@ class UnsupervisedConfig:
     with activations of order one, because the update of Eq. 4.21 is scaled by the activation
     s_i itself; with tiny initial weights nothing moves. `q_rate` = 1.0 (fixed, "canonical RL"):
     the state vector after training is the winner's activation h_m <= 1, so the effective step
-    on a value is q_rate * h_m^2, already small for large invariances.
+    on a value is q_rate * h_m^2, already small for large invariances. With `rl_state` "winner"
+    the state is one-hot and the step is q_rate itself: run it with q_rate ~0.05 (1.0 would set a
+    value to the last reward; measured in docs/results.md).
     """
 
     som_iterations: int | None = None  # None: default_som_iterations(cells)
@@ -53,10 +65,19 @@ class UnsupervisedConfig:
     # Eq. 4.19's (i - m)^2: "line" = distance of unit indices (as written); "grid" = squared
     # distance on the (2n-1) x (2m-1) sheet the units are drawn on, the layout of the moves
     topology: str = "line"
+    # share of the SOM phase over which sigma falls linearly to sigma_end (then stays there)
+    sigma_decay_fraction: float = 1.0
+    # the RL state of a pair: "activation" = Eq. 4.20 at the final sigma (h at the winner);
+    # "winner" = one-hot of the winning unit (tabular RL over the learned states)
+    rl_state: str = "activation"
 
     def check(self) -> None:
         if self.topology not in ("line", "grid"):
             raise ValueError(f"topology must be line or grid, got {self.topology!r}")
+        if self.rl_state not in RL_STATES:
+            raise ValueError(f"rl_state must be one of {RL_STATES}, got {self.rl_state!r}")
+        if not (isinstance(self.sigma_decay_fraction, (int, float)) and 0 < self.sigma_decay_fraction <= 1):
+            raise ValueError(f"sigma_decay_fraction must be in (0, 1], got {self.sigma_decay_fraction!r}")
         for name in ("som_rate", "sigma_start", "sigma_end", "init_scale", "beta_action_train",
                      "beta_action_test", "q_rate", "q_init_scale"):
             check_positive(name, getattr(self, name))
@@ -99,6 +120,22 @@ def unsupervised_weight_count(cells: int, actions: int) -> int:
     return cells * cells * actions + actions * actions
 
 
+def som_bound_error(state_of_pairs: torch.Tensor, correct_action: torch.Tensor, units: int) -> torch.Tensor:
+    """(R,) error of the best policy that maps each unit to one move (the SOM bound).
+
+    With the winner as the state (Eq. 4.20 at sigma 0.01) every pair a unit wins gets that unit's
+    move, so no RL phase can do better than giving each unit the move of most of its pairs.
+    `state_of_pairs` (R, cells, cells): winning unit per pair; `correct_action` (cells, cells).
+    """
+    runs = state_of_pairs.shape[0]
+    moves = int(correct_action.max()) + 1
+    flat = state_of_pairs.reshape(runs, -1).long() * moves + correct_action.reshape(1, -1).long()
+    counts = torch.zeros(runs, units * moves, device=flat.device)
+    counts.scatter_add_(1, flat, torch.ones_like(flat, dtype=counts.dtype))
+    best = counts.reshape(runs, units, moves).max(dim=2).values.sum(dim=1)
+    return 1.0 - best / flat.shape[1]
+
+
 class UnsupervisedThenRL:
     """R runs. `som_step()` som_iterations times, `finish_som()`, then `act`/`learn` as RL."""
 
@@ -139,8 +176,9 @@ class UnsupervisedThenRL:
         return self.scale[:, None, None, :] * self.U
 
     def sigma(self) -> float:
-        """Linear decay from sigma_start to sigma_end over the unsupervised iterations."""
-        progress = min(self.som_done / max(self.som_iterations - 1, 1), 1.0)
+        """Linear decay from sigma_start to sigma_end over (a fraction of) the unsupervised phase."""
+        decay_iterations = self.config.sigma_decay_fraction * self.som_iterations
+        progress = min(self.som_done / max(decay_iterations - 1, 1), 1.0)
         return self.config.sigma_start + (self.config.sigma_end - self.config.sigma_start) * progress
 
     def _gaussian(self, winner: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -169,9 +207,12 @@ class UnsupervisedThenRL:
             self.scale = torch.ones_like(self.scale)
 
     def finish_som(self) -> None:
-        """Freeze W: the RL state of each pair is Eq. 4.20 with the final sigma."""
+        """Freeze W: the RL state of each pair is Eq. 4.20 with the final sigma (or its winner)."""
         W = self.W
         winner = W.argmax(dim=-1)
+        if self.config.rl_state == "winner":
+            self.S = torch.nn.functional.one_hot(winner, self.states).to(W.dtype)
+            return
         profile = torch.exp(-self.unit_distance2[winner] / (2 * self.config.sigma_end**2))
         self.S = W * profile / profile.sum(dim=-1, keepdim=True)
 

@@ -51,8 +51,8 @@ def _budget(arch: str, size: int) -> tuple[int, int]:
 
 def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: bool = True,
           punishment: bool = True, local_rule: bool = False, w_rate: float | None = None,
-          q_rate: float | None = None, topology: str = "line"):
-    """(world, learner, generator) for one batch of runs."""
+          q_rate: float | None = None, topology: str = "line", som: dict | None = None):
+    """(world, learner, generator) for one batch of runs; `som`: more UnsupervisedConfig fields."""
     import torch
 
     from agent.reaching.cubic import CubicConfig, CubicQ
@@ -74,7 +74,8 @@ def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: 
     elif arch == "cubic":
         learner = CubicQ(cells, actions, runs, CubicConfig(**rates), generator=generator)
     else:
-        config = UnsupervisedConfig(topology=topology, **({"q_rate": q_rate} if q_rate is not None else {}))
+        config = UnsupervisedConfig(topology=topology, **({"q_rate": q_rate} if q_rate is not None else {}),
+                                    **{k: v for k, v in (som or {}).items() if v is not None})
         learner = UnsupervisedThenRL(world.next_cell, world.correct_action, runs, config, generator=generator)
     return world, learner, generator
 
@@ -82,15 +83,17 @@ def build(arch: str, size: int, runs: int, *, seed: int, device: str, adaptive: 
 def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device: str = "cpu",
                  adaptive: bool = True, punishment: bool = True, local_rule: bool = False,
                  max_iterations: int | None = None, w_rate: float | None = None, q_rate: float | None = None,
-                 topology: str = "line", out: Path = Path("results"), figures: bool = True) -> dict[str, Any]:
+                 topology: str = "line", som: dict | None = None, out: Path = Path("results"),
+                 figures: bool = True) -> dict[str, Any]:
     import torch
 
     from agent.reaching.train import train_until_converged
+    from agent.reaching.unsupervised import som_bound_error
 
     torch.set_num_threads(1) if device == "cpu" else None
     world, learner, _ = build(arch, size, runs, seed=seed, device=device, adaptive=adaptive,
                               punishment=punishment, local_rule=local_rule, w_rate=w_rate, q_rate=q_rate,
-                              topology=topology)
+                              topology=topology, som=som)
     cap, check_every = _budget(arch, size)
     cap = max_iterations or cap
     check_every = min(check_every, max(1, cap // 10))
@@ -104,6 +107,7 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
             if t < learner.som_iterations:
                 learner.som_step()
         learner.finish_som()
+        som_bound = som_bound_error(learner.state_of_pairs(), world.correct_action, learner.states).cpu()
     snapshot_at = () if arch == "unsupervised" else tuple(int(cap * f / 10) for f in (0, 0.02, 0.1))
     result = train_until_converged(
         learner, world, max_iterations=cap, check_every=check_every,
@@ -118,6 +122,8 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
                                      ("-no-punishment", not punishment), ("-local-rule", local_rule)) if on)
     suffix += "".join(f"-{name}{value:g}" for name, value in (("w", w_rate), ("q", q_rate)) if value is not None)
     suffix += "-grid" if arch == "unsupervised" and topology == "grid" else ""
+    if arch == "unsupervised":
+        suffix += _som_suffix(learner.config)
     stem = f"reaching-{arch}-{size}x{size}{suffix}"
     record = {
         "arch": arch, "size": size, "weights": learner.weight_count, "runs": runs, "seed": seed,
@@ -133,6 +139,8 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
         "max_iterations": cap, "check_every": check_every, "iterations_run": result.total_iterations,
         "wall_seconds": wall, "wall_seconds_per_run": wall / runs, "device": str(world.hand.device),
         "config": learner.config.as_dict(),
+        **({"som_bound_error_rate": float(som_bound.mean()), "som_bound_error_rates": som_bound.tolist()}
+           if arch == "unsupervised" else {}),
         "thesis": {k: v.get(size) for k, v in THESIS[arch].items()},
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -140,6 +148,15 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
     if figures:
         _figures(out / stem, arch, world, learner, result, som_snapshots or result.snapshots)
     return record
+
+
+def _som_suffix(config) -> str:
+    """File-name tags of the unsupervised options that differ from the thesis's reading."""
+    tags = [("-winner", config.rl_state == "winner"),
+            (f"-sigma{config.sigma_start:g}", config.sigma_start != 2.0),
+            (f"-decay{config.sigma_decay_fraction:g}", config.sigma_decay_fraction != 1.0),
+            (f"-som{config.som_iterations}", config.som_iterations is not None)]
+    return "".join(tag for tag, on in tags if on)
 
 
 def _mosaic(weights, grid_shape):
@@ -281,6 +298,10 @@ def register(groups) -> None:
         w_rate: float = typer.Option(None, help="override the Sigma-Pi learning rate (unified)"),
         q_rate: float = typer.Option(None, help="override the (initial) Q learning rate"),
         topology: str = typer.Option("line", help="unsupervised: Eq. 4.19 distance of units, line | grid"),
+        rl_state: str = typer.Option("activation", help="unsupervised: RL state, activation (Eq. 4.20) | winner (one-hot)"),
+        sigma_start: float = typer.Option(None, help="unsupervised: initial sigma of Eq. 4.19 (thesis 2.0)"),
+        sigma_decay_fraction: float = typer.Option(None, help="unsupervised: share of the SOM phase over which sigma falls (1.0)"),
+        som_iterations: int = typer.Option(None, help="unsupervised: SOM iterations (default: Table 4.1's)"),
         device: str = typer.Option("auto", help="torch device: auto (cuda when torch sees a GPU), cpu, cuda"),
         out: Path = typer.Option(Path("results"), help="output folder"),
         figures: bool = typer.Option(True, help="write the PNG figures"),
@@ -291,11 +312,13 @@ def register(groups) -> None:
         try:
             record = run_reaching(arch, size, runs, seed=seed, device=device, adaptive=adaptive, punishment=punishment,
                                   local_rule=local_rule, max_iterations=max_iterations, w_rate=w_rate, q_rate=q_rate,
-                                  topology=topology, out=out, figures=figures)
+                                  topology=topology, out=out, figures=figures,
+                                  som={"rl_state": rl_state, "sigma_start": sigma_start,
+                                       "sigma_decay_fraction": sigma_decay_fraction, "som_iterations": som_iterations})
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         keys = ("arch", "size", "weights", "runs", "converged_runs", "iterations_mean", "iterations_std",
-                "error_rate", "wall_seconds_per_run")
+                "error_rate", "wall_seconds_per_run") + (("som_bound_error_rate",) if arch == "unsupervised" else ())
         typer.echo(json.dumps({k: record[k] for k in keys}))
 
     @groups.experiment.command("reaching-scaling")

@@ -1,11 +1,12 @@
 import pytest
 import torch
 
-from agent.reaching.train import train_until_converged
+from agent.reaching.train import error_rates, train_until_converged
 from agent.reaching.unsupervised import (
     UnsupervisedConfig,
     UnsupervisedThenRL,
     rows_of_units,
+    som_bound_error,
     unit_distances,
     unsupervised_weight_count,
 )
@@ -101,3 +102,52 @@ def test_grid_topology_is_the_distance_of_moves_on_the_sheet():
                        learner._gaussian(torch.tensor([12, 0]), 1.0)[0].reshape(5, 5).T)  # isotropic
     with pytest.raises(ValueError):
         UnsupervisedConfig(topology="ring").check()
+
+
+def test_sigma_decay_fraction_reaches_the_end_early_and_stays():
+    learner, _, _ = _make(som_iterations=200, sigma_decay_fraction=0.25)
+    sigmas = []
+    for _ in range(200):
+        sigmas.append(learner.sigma())
+        learner.som_step()
+    assert sigmas[0] == pytest.approx(2.0)
+    assert sigmas[49] == pytest.approx(0.01) and sigmas[-1] == pytest.approx(0.01)
+    assert sigmas[24] == pytest.approx(2.0 + (0.01 - 2.0) * 24 / 49)  # linear on the way
+    for bad in (0.0, 1.5, "half"):
+        with pytest.raises(ValueError):
+            UnsupervisedConfig(sigma_decay_fraction=bad).check()
+
+
+def test_som_bound_is_the_majority_move_per_unit():
+    correct = torch.tensor([[0, 1], [1, 2]])  # 4 pairs, moves 0, 1, 1, 2
+    state = torch.tensor([[[0, 0], [0, 1]],  # unit 0 wins moves 0, 1, 1 -> best 2 of 3; unit 1: move 2
+                          [[3, 1], [2, 0]]])  # every pair on its own unit: 0 error
+    bound = som_bound_error(state, correct, units=4)
+    assert torch.allclose(bound, torch.tensor([0.25, 0.0]))
+    learner, world, _ = _make(size=2, runs=3, som_iterations=300)
+    for _ in range(300):
+        learner.som_step()
+    learner.finish_som()
+    bound = som_bound_error(learner.state_of_pairs(), world.correct_action, learner.states)
+    assert bool((error_rates(learner.greedy(), world.correct_action) >= bound - 1e-6).all())  # no policy beats it
+
+
+def test_winner_state_is_one_hot_and_eq_4_26_moves_one_q_entry():
+    learner, world, _ = _make(size=2, runs=2, som_iterations=200, rl_state="winner", q_rate=0.05)
+    for _ in range(200):
+        learner.som_step()
+    learner.finish_som()
+    winner = learner.W.argmax(dim=-1)
+    assert torch.equal(learner.S, torch.nn.functional.one_hot(winner, learner.states).float())
+    Q_before = learner.Q.clone()
+    action = learner.act(world.hand, world.object)
+    reward = torch.tensor([1.0, 0.0])
+    delta = learner.learn(reward)
+    for r in range(2):
+        m = int(winner[r, world.hand[r], world.object[r]])
+        assert delta[r] == pytest.approx(float(reward[r] - Q_before[r, action[r], m]))  # Eq. 4.24-4.25
+        expected = Q_before[r].clone()
+        expected[action[r], m] += 0.05 * delta[r]  # Eq. 4.26 with a one-hot s
+        assert torch.allclose(learner.Q[r], expected)
+    with pytest.raises(ValueError):
+        UnsupervisedConfig(rl_state="softmax").check()

@@ -42,6 +42,19 @@ def test_ablation_files_and_scaling_plot(tmp_path):
     assert (tmp_path / "reaching-scaling.png").exists()
 
 
+def test_unsupervised_options_and_som_bound_in_the_record(tmp_path):
+    result = CliRunner().invoke(_app(), ["experiment", "reaching", "--arch", "unsupervised", "--size", "2",
+                                         "--runs", "2", "--device", "cpu", "--rl-state", "winner", "--q-rate", "0.05",
+                                         "--sigma-decay-fraction", "0.5", "--no-figures", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "reaching-unsupervised-2x2-q0.05-winner-decay0.5.json").read_text())
+    assert record["config"]["rl_state"] == "winner" and record["config"]["sigma_decay_fraction"] == 0.5
+    assert all(err >= bound - 1e-6 for err, bound in zip(record["error_rates"], record["som_bound_error_rates"]))
+    result = CliRunner().invoke(_app(), ["experiment", "reaching", "--arch", "unsupervised", "--size", "2",
+                                         "--rl-state", "soft", "--out", str(tmp_path)])
+    assert result.exit_code != 0 and "rl_state must be one of" in result.output
+
+
 def test_bad_arch_is_a_clean_error(tmp_path):
     result = CliRunner().invoke(_app(), ["experiment", "reaching", "--arch", "nope", "--out", str(tmp_path)])
     assert result.exit_code != 0 and "arch must be one of" in result.output
