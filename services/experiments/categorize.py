@@ -242,7 +242,7 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
                   "Exp. 2: only light circle and heavy triangle trained (Fig. 5.14)",
                   pbs, true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  "Exp. 2, closed-loop recognition, labels by Mahalanobis distance to the mean imagined series", cl_pbs,
+                  "Exp. 2, closed loop, Mahalanobis distance to the mean imagined series", cl_pbs,
                   true, ours, dict(zip(EXP2_TRAINED, net.stored_pb)),
                   centres=centroids(cl_pbs, true))
     figs.retrieval(out / "categorize-exp2-generation.png",
