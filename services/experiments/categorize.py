@@ -124,7 +124,8 @@ def run_exp1(data, seed: int, max_epochs: int, out: Path, save_classifier_path: 
     firsts, stored_firsts = data["series"][:, 0], dict(zip(labels, net.stored_first_inputs))
     weights = {mode: imagery_weights(net, p, firsts, data["labels"]) for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     # Side by side only (Exp. 1 keeps the diagonal weights): Exp. 2's Mahalanobis form of the imagery distance
-    precision = {mode: imagery_precision(net, p, firsts, data["labels"])[0] for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
+    precision = {mode: imagery_precision(net, p, firsts, data["labels"])[0]
+                 for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs))}
     predictions = {mode: {"pb_distance": classify_nearest(p, references),
                           "imagery": classify_by_imagery(net, p, firsts, references, stored_firsts),
                           "imagery_weighted": classify_by_imagery(net, p, firsts, references, stored_firsts,
@@ -227,7 +228,8 @@ def run_exp2(data, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
 
     predictions, loo_predictions, shrinkage = {}, {}, {}
     for mode, p in (("open_loop", pbs), ("closed_loop", cl_pbs)):
-        predictions[mode], shrinkage[mode] = _exp2_rules(net, true, firsts, p, firsts, p, np.ones(len(true), dtype=bool))
+        everyone = np.ones(len(true), dtype=bool)
+        predictions[mode], shrinkage[mode] = _exp2_rules(net, true, firsts, p, firsts, p, everyone)
         # Beyond the thesis: leave-one-out centroids (a trial does not pull its own centre)
         rows = [_exp2_rules(net, true, firsts, p[i:i + 1], firsts[i:i + 1], p, np.arange(len(true)) != i)[0]
                 for i in range(len(true))]
