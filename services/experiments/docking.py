@@ -17,7 +17,9 @@ missions"): difficulty d = min(1, trial / (curriculum_fraction * train_trials)),
 
 Beyond the thesis, each an option and bundled as `--preset enact` (docs/results.md has the
 measurements): input normalisation, feature units started on k-means prototypes of rendered views
-(`--w-init-views`), a sharper training softmax, a near-greedy test softmax, SARSA(lambda) traces.
+(`--w-init-views`), a sharper training softmax, a near-greedy test softmax, SARSA(lambda) traces,
+rates that decay once the start region is full size (`--lr-final`) and testing the weights of the
+best of periodic validation checks (`--select-best`, docking_selection.py).
 `enact experiment docking-bounds` (docking_bounds.py) measures what the world allows without vision.
 """
 
