@@ -151,3 +151,14 @@ def test_winner_state_is_one_hot_and_eq_4_26_moves_one_q_entry():
         assert torch.allclose(learner.Q[r], expected)
     with pytest.raises(ValueError):
         UnsupervisedConfig(rl_state="softmax").check()
+
+
+def test_short_ordering_phase_leaves_fewer_orphaned_invariances():
+    """docs/results.md: sigma at 0.01 after 10 % of the SOM phase lowers the SOM bound (3x3)."""
+    bounds = {}
+    for fraction in (1.0, 0.1):
+        learner, world, _ = _make(size=3, runs=40, seed=0, sigma_decay_fraction=fraction)
+        for _ in range(learner.som_iterations):
+            learner.som_step()
+        bounds[fraction] = float(som_bound_error(learner.state_of_pairs(), world.correct_action, learner.states).mean())
+    assert 0.0 < bounds[0.1] < bounds[1.0] - 0.01, bounds
