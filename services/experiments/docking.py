@@ -271,6 +271,10 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         if successes
         else None,
         "rewards_until_perfect": rewards_until_perfect if run.scenario == "simple" else None,
+        "test_failures": [  # start and end pose (x, y, yaw) of every failed test trial, for diagnosis
+            {"trial": k, "start": [round(v, 4) for v in e["poses"][0]], "end": [round(v, 4) for v in e["poses"][-1]]}
+            for k, e in enumerate(test) if not e["success"]
+        ],
         "probes": probes,
         "validation_trials": validation_trials,
         "validation": selector.checks if selector is not None else [],

@@ -36,6 +36,9 @@ def test_complex_run_checks_from_full_size_and_tests_the_selected_weights(tmp_pa
     checks = result["validation"]
     assert [c["trial"] for c in checks] == [6, 9, 12]  # full size after 6 of 12 trials
     assert result["validation_trials"] == 6
+    failures = result["test_failures"]
+    assert len(failures) == 2 - result["test_successes"]
+    assert all(len(f["start"]) == 3 and len(f["end"]) == 3 for f in failures)
     best = max(c["success_rate"] for c in checks)
     assert result["selected_trial"] == max(c["trial"] for c in checks if c["success_rate"] == best)
     config = result["config"]  # the decay runs from full size to the last training trial
