@@ -76,7 +76,8 @@ class UnsupervisedConfig:
             raise ValueError(f"topology must be line or grid, got {self.topology!r}")
         if self.rl_state not in RL_STATES:
             raise ValueError(f"rl_state must be one of {RL_STATES}, got {self.rl_state!r}")
-        if not (isinstance(self.sigma_decay_fraction, (int, float)) and 0 < self.sigma_decay_fraction <= 1):
+        fraction = self.sigma_decay_fraction
+        if isinstance(fraction, bool) or not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
             raise ValueError(f"sigma_decay_fraction must be in (0, 1], got {self.sigma_decay_fraction!r}")
         for name in ("som_rate", "sigma_start", "sigma_end", "init_scale", "beta_action_train",
                      "beta_action_test", "q_rate", "q_init_scale"):

@@ -113,7 +113,7 @@ def test_sigma_decay_fraction_reaches_the_end_early_and_stays():
     assert sigmas[0] == pytest.approx(2.0)
     assert sigmas[49] == pytest.approx(0.01) and sigmas[-1] == pytest.approx(0.01)
     assert sigmas[24] == pytest.approx(2.0 + (0.01 - 2.0) * 24 / 49)  # linear on the way
-    for bad in (0.0, 1.5, "half"):
+    for bad in (0.0, 1.5, "half", True):
         with pytest.raises(ValueError):
             UnsupervisedConfig(sigma_decay_fraction=bad).check()
 
