@@ -13,6 +13,9 @@ winner as a one-hot state ("winner": the canonical tabular RL over the learned s
 "Weights RL" count of Table 4.1, states x actions, also fits). Sigma falls linearly over the whole
 phase (`sigma_decay_fraction` 1.0, default) or, as an option, over its first fraction and then
 stays at sigma_end ("linearly reduced to 0.01 during learning" does not say when it gets there).
+A fraction of 0.1 (a short ordering phase, then a long convergence phase at 0.01) halves the
+invariances that two units split and that are left without a unit, and gives the thesis's 5-6 %
+error on 3x3-5x5; the whole-phase decay gives 9-10 % (docs/results.md, third follow-up).
 
 Eq. 4.21 moves *every* weight of unit i towards the one-hot target, a dense update. We keep
 W_i = c_i * U_i with one scale c_i per unit: the decay (1 - eps s_i) multiplies c_i, and the
@@ -30,8 +33,6 @@ from agent.reaching.common import check_positive, check_runs, sample_softmax, un
 
 # Table 4.1, "Iterations unsupervised", keyed by the number of cells.
 THESIS_SOM_ITERATIONS = {4: 2_000, 9: 20_000, 16: 100_000, 25: 200_000}
-
-
 RL_STATES = ("activation", "winner")
 
 
