@@ -64,6 +64,7 @@ class DockingRun:
     gate_step: float = 0.1
     lr_q: float | None = None  # None: DockingConfig's default
     lr_w: float | None = None
+    beta_s: float | None = None  # None: the thesis's 100
     beta_a_train: float | None = None  # None: the thesis's 2
     beta_a_test: float | None = None  # None: the thesis's 100
     trace_lambda: float | None = None  # None: 0, the thesis's one-step SARSA
@@ -186,7 +187,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     eval_env = gym.make("enact/Docking-v0", **make).unwrapped
     overrides = {
         key: value
-        for key, value in (("lr_q", run.lr_q), ("lr_w", run.lr_w), ("beta_a_train", run.beta_a_train),
+        for key, value in (("lr_q", run.lr_q), ("lr_w", run.lr_w), ("beta_s", run.beta_s),
+                             ("beta_a_train", run.beta_a_train),
                              ("beta_a_test", run.beta_a_test), ("trace_lambda", run.trace_lambda),
                              ("w_init_spread", run.w_init_spread),
                              ("normalize_input", run.normalize_input))
@@ -348,6 +350,7 @@ def register(groups) -> None:
         curriculum_fraction: float = typer.Option(None, help="complex: share of training to grow the start region (0.5)"),
         lr_q: float = typer.Option(None, help="override DockingConfig.lr_q"),
         lr_w: float = typer.Option(None, help="override DockingConfig.lr_w"),
+        beta_s: float = typer.Option(None, help="override the feature softmax beta (thesis: 100)"),
         beta_a_train: float = typer.Option(None, help="override the training action beta (thesis: 2)"),
         beta_a_test: float = typer.Option(None, help="override the test action beta (thesis: 100)"),
         trace_lambda: float = typer.Option(None, help="beyond the thesis: SARSA(lambda) traces for Q (0: off)"),
@@ -381,7 +384,7 @@ def register(groups) -> None:
                 preset, scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
-                lr_q=lr_q, lr_w=lr_w, beta_a_train=beta_a_train, beta_a_test=beta_a_test,
+                lr_q=lr_q, lr_w=lr_w, beta_s=beta_s, beta_a_train=beta_a_train, beta_a_test=beta_a_test,
                 trace_lambda=trace_lambda, n_features=n_features,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
