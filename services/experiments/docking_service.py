@@ -107,6 +107,7 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
         "scenario": scenario, "turn_actions": turn_actions, "seed": seed, "preset": preset,
         "params": trained["params"],
         "train_trials": trained["episodes"], "train_steps": trained["steps"],
+        "train_successes": trained["successes"],
         "test_trials": test["episodes"], "test_success_rate": test["success_rate"],
         "restored_test_trials": restored["episodes"], "restored_success_rate": restored["success_rate"],
         "checkpoint_id": record["id"], "wall_seconds": time.monotonic() - started,
