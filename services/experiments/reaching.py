@@ -124,6 +124,7 @@ def run_reaching(arch: str, size: int, runs: int = 20, *, seed: int = 0, device:
     suffix += "-grid" if arch == "unsupervised" and topology == "grid" else ""
     if arch == "unsupervised":
         suffix += _som_suffix(learner.config)
+    suffix += f"-seed{seed}" if seed != 0 else ""  # another seed must not overwrite seed 0's file
     stem = f"reaching-{arch}-{size}x{size}{suffix}"
     record = {
         "arch": arch, "size": size, "weights": learner.weight_count, "runs": runs, "seed": seed,

@@ -50,6 +50,8 @@ def test_unsupervised_options_and_som_bound_in_the_record(tmp_path):
     record = json.loads((tmp_path / "reaching-unsupervised-2x2-q0.05-winner-decay0.5.json").read_text())
     assert record["config"]["rl_state"] == "winner" and record["config"]["sigma_decay_fraction"] == 0.5
     assert all(err >= bound - 1e-6 for err, bound in zip(record["error_rates"], record["som_bound_error_rates"]))
+    run_reaching("unsupervised", 2, 2, seed=3, out=tmp_path, figures=False)
+    assert json.loads((tmp_path / "reaching-unsupervised-2x2-seed3.json").read_text())["seed"] == 3
     result = CliRunner().invoke(_app(), ["experiment", "reaching", "--arch", "unsupervised", "--size", "2",
                                          "--rl-state", "soft", "--out", str(tmp_path)])
     assert result.exit_code != 0 and "rl_state must be one of" in result.output
