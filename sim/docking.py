@@ -55,7 +55,8 @@ class DockingEnv(gym.Env):
 
     def __init__(self, scenario: str = "simple", turn_actions: bool = False, width: int = 160,
                  height: int = 120, step_noise: tuple[float, float] = DEFAULT_STEP_NOISE,
-                 max_steps: int = 25, render_mode: str | None = None, difficulty: float | None = None):
+                 max_steps: int = 25, render_mode: str | None = None, difficulty: float | None = None,
+                 turn_step: float = TURN_STEP_RAD):
         if scenario not in ("simple", "complex"):
             raise ValueError(f"scenario must be 'simple' or 'complex', got {scenario!r}")
         if render_mode not in (None, "rgb_array"):
@@ -64,6 +65,9 @@ class DockingEnv(gym.Env):
             raise ValueError(f"step_noise must be two finite stds >= 0, got {step_noise!r}")
         if int(max_steps) < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if not (math.isfinite(turn_step) and 0.0 < turn_step <= 0.5):
+            raise ValueError(f"turn_step must lie in (0, 0.5] rad, got {turn_step!r}")
+        self.turn_step = float(turn_step)  # rad per turn action (with turn_actions)
         self.scenario = scenario
         self.turn_actions = bool(turn_actions)
         self.width, self.height = int(width), int(height)
@@ -261,7 +265,7 @@ class DockingEnv(gym.Env):
         action = int(action)
         forward = {FORWARD: FORWARD_STEP_M, BACKWARD: -FORWARD_STEP_M}.get(action, 0.0)
         left = {LEFT: SIDE_STEP_M, RIGHT: -SIDE_STEP_M}.get(action, 0.0)
-        turn = {TURN_LEFT: TURN_STEP_RAD, TURN_RIGHT: -TURN_STEP_RAD}.get(action, 0.0)
+        turn = {TURN_LEFT: self.turn_step, TURN_RIGHT: -self.turn_step}.get(action, 0.0)
         translation_std, rotation_std = self.step_noise
         forward += translation_std * self.np_random.standard_normal()
         left += translation_std * self.np_random.standard_normal()

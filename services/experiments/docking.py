@@ -52,6 +52,7 @@ class DockingRun:
     scenario: str = "simple"
     seed: int = 0
     turn_actions: bool = False
+    turn_step: float | None = None  # rad per turn action; None: the env's 0.15
     rule: str = "nonlocal"
     train_trials: int | None = None  # simple: 300 (stops at perfect probe); complex: 2000
     test_trials: int | None = None  # simple: 200; complex: 725
@@ -183,6 +184,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
 
     start = time.perf_counter()
     make = dict(scenario=run.scenario, turn_actions=run.turn_actions)
+    if run.turn_step is not None:
+        make["turn_step"] = run.turn_step
     train_env = gym.make("enact/Docking-v0", **make).unwrapped
     eval_env = gym.make("enact/Docking-v0", **make).unwrapped
     overrides = {
@@ -339,6 +342,7 @@ def register(groups) -> None:
         scenario: str = typer.Option("simple", help="simple (near starts) or complex (curriculum to 1.5 m)"),
         seed: int = typer.Option(0, help="seeds the network and the training start poses"),
         turn_actions: bool = typer.Option(False, "--turn-actions", help="add turn-left / turn-right"),
+        turn_step: float = typer.Option(None, help="rad per turn action (default 0.15)"),
         preset: str = typer.Option(None, help="named settings beyond the thesis, e.g. 'enact' (see PRESETS)"),
         rule: str = typer.Option(None, help="feature rule: nonlocal (Eq. 3.16, default) or local"),
         train_trials: int = typer.Option(None, help="default: simple 300 (stops at perfect), complex 2000"),
@@ -381,7 +385,7 @@ def register(groups) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
         try:
             run = run_from_options(
-                preset, scenario=scenario, seed=seed, turn_actions=turn_actions, rule=rule,
+                preset, scenario=scenario, seed=seed, turn_actions=turn_actions, turn_step=turn_step, rule=rule,
                 train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_s=beta_s, beta_a_train=beta_a_train, beta_a_test=beta_a_test,

@@ -95,7 +95,7 @@ def test_difficulty_and_options_are_checked():
     assert easy.start_depth() == pytest.approx(0.3)
     easy.close()
     for bad in ({"scenario": "simple", "difficulty": 0.5}, {"scenario": "complex", "difficulty": -0.1}, {"scenario": "hard"}, {"step_noise": (-1.0, 0.0)}, {"max_steps": 0}, {"render_mode": "human"},
-                {"width": 20, "height": 10}):
+                {"width": 20, "height": 10}, {"turn_step": 0.0}, {"turn_step": 0.6}, {"turn_step": float("nan")}):
         with pytest.raises(ValueError):
             DockingEnv(**bad)
 
@@ -117,6 +117,20 @@ def test_actions_move_the_robot_in_its_own_frame(quiet_env):
     np.testing.assert_allclose(info["pose"][:2], (-1.0 - SIDE_STEP_M, FORWARD_STEP_M), atol=1e-9)
     with pytest.raises(ValueError):
         env.step(6)
+
+
+def test_turn_step_sets_the_turn_actions_angle():
+    env = DockingEnv(scenario="complex", turn_actions=True, step_noise=(0.0, 0.0), turn_step=0.05)
+    try:
+        env.reset(seed=2)
+        env._set_pose(-1.0, 0.0, 0.0)
+        _, _, _, _, info = env.step(TURN_LEFT)
+        assert info["pose"][2] == pytest.approx(0.05)
+        _, _, _, _, info = env.step(TURN_RIGHT)
+        _, _, _, _, info = env.step(TURN_RIGHT)
+        assert info["pose"][2] == pytest.approx(-0.05)
+    finally:
+        env.close()
 
 
 def test_four_action_env_rejects_turns_and_step_before_reset():
