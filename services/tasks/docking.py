@@ -13,7 +13,7 @@ curriculum, the linear floor). Beyond the thesis: `w_init_views` (int: the agent
 many views over the start region, with its own DockingEnv, and starts W on their prototypes) and
 `curriculum` ("linear" | "gated", with `gate_success`, `gate_window`, `gate_step`), and the rate
 decay `lr_final` (fraction in [0, 1]), `lr_decay_start`, `lr_decay_trials` (learning episodes; see
-`agent.docking.DockingConfig`).
+`agent.docking.DockingConfig`), and `turn_step` (rad per turn action, default 0.15).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from services.tasks.base import StreamSpec, TaskKind, known_params
 _SCENARIOS = ("simple", "complex")
 _LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread",
                  "normalize_input", "trace_lambda", "lr_final", "lr_decay_start", "lr_decay_trials")
-_WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step")
+_WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step", "turn_step")
 VIEW_SEED_BASE = 3_000_000  # as in services/experiments/docking.py
 
 
@@ -69,6 +69,9 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
     if "w_init_spread" in out and (not isinstance(out["w_init_spread"], (int, float))
                                    or isinstance(out["w_init_spread"], bool) or not 0 < out["w_init_spread"] <= 1):
         raise ValueError("w_init_spread must be a number in (0, 1]")
+    if "turn_step" in out and (not isinstance(out["turn_step"], (int, float)) or isinstance(out["turn_step"], bool)
+                               or not 0 < out["turn_step"] <= 0.5):
+        raise ValueError("turn_step must be a number in (0, 0.5] (rad per turn action)")
     out.setdefault("w_init_views", 0)
     if not isinstance(out["w_init_views"], int) or isinstance(out["w_init_views"], bool) or not 0 <= out["w_init_views"] <= 5000:
         raise ValueError("w_init_views must be an integer in 0..5000")
@@ -173,7 +176,8 @@ class Curriculum(gymnasium.Wrapper):
 def make_world(params: Mapping[str, Any], seed: int) -> gymnasium.Env:
     from sim.docking import DockingEnv
 
-    env = DockingEnv(scenario=params["scenario"], turn_actions=params["turn_actions"])
+    extra = {"turn_step": float(params["turn_step"])} if "turn_step" in params else {}
+    env = DockingEnv(scenario=params["scenario"], turn_actions=params["turn_actions"], **extra)
     if params["scenario"] == "complex":
         gate = None
         if params.get("curriculum") == "gated":

@@ -83,3 +83,18 @@ def test_rate_decay_params_reach_the_learner_and_bad_ones_are_refused():
                 {"lr_decay_trials": 2.5}, {"lr_decay_start": False}):
         with pytest.raises(ValueError):
             check_params({"scenario": "complex", **bad})
+
+
+def test_turn_step_reaches_the_world_and_bad_ones_are_refused():
+    from services.tasks.docking import make_world
+
+    params = check_params({"scenario": "complex", "turn_actions": True, "turn_step": 0.03})
+    world = make_world(params, seed=0)
+    try:
+        assert world.unwrapped.turn_step == 0.03 and world.action_space.n == 6
+    finally:
+        world.close()
+    for bad in ({"turn_step": 0}, {"turn_step": 0.6}, {"turn_step": float("nan")}, {"turn_step": True},
+                {"turn_step": "0.03"}):
+        with pytest.raises(ValueError, match="turn_step"):
+            check_params({"scenario": "complex", **bad})
