@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -29,10 +30,15 @@ from services.bus import zenoh_config
 
 class RobotLink:
     def __init__(self, robot_id: str, connect: list[str], *, mode: str = "client", listen: list[str] | None = None,
-                 encoding: Mapping[str, str] | None = None, timeout: float = 10.0, max_bytes: int = 1 << 20) -> None:
+                 encoding: Mapping[str, str] | None = None, timeout: float = 10.0, max_bytes: int = 1 << 20,
+                 resend: float = 1.0) -> None:
         if not wire.valid_id(robot_id):
             raise ValueError("robot_id must be 1-64 characters of letters, digits, '-', '_' or '.'")
+        if not (timeout > 0 and resend > 0):
+            raise ValueError(f"timeout and resend must be positive seconds, got {timeout!r}, {resend!r}")
         self.robot_id, self.timeout, self.max_bytes = robot_id, timeout, max_bytes
+        self.resend = resend  # lockstep: re-publish an unanswered step this often (docs/protocol.md)
+        self._last_step: tuple[wire.Event, dict[str, np.ndarray]] | None = None
         self.encoding = dict(encoding or {})  # stream -> "raw" | "png" | "jpeg" | "json"
         self.session = zenoh.open(zenoh_config(mode, listen or [], connect))
         self._events = self.session.declare_publisher(wire.events_key(robot_id))
@@ -63,6 +69,7 @@ class RobotLink:
     # --- publishing ------------------------------------------------------------------------
 
     def _publish(self, event: wire.Event, sensors: Mapping[str, np.ndarray]) -> None:
+        self._last_step = (event, {stream: np.array(array, copy=True) for stream, array in sensors.items()})
         self._events.put(wire.encode_event(event, seq=self._seq()))
         for stream, array in sensors.items():
             if stream not in self._streams:
@@ -101,12 +108,22 @@ class RobotLink:
         return command
 
     def wait_command(self, timeout: float | None = None) -> dict[str, Any]:
-        """The command answering the current step; TimeoutError if none comes in time."""
+        """The command answering the current step; TimeoutError if none comes in time.
+
+        While it waits, the step is published again every `resend` seconds, as the protocol's
+        lockstep rule says: a lost sample or event would otherwise stall the robot, and the agent
+        answers a repeated step with the same command without learning it twice."""
+        deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
         while True:
+            remaining = deadline - time.monotonic()
             try:
-                payload = self._commands.get(timeout=self.timeout if timeout is None else timeout)
+                payload = self._commands.get(timeout=max(0.0, min(self.resend, remaining)))
             except queue.Empty:
-                raise TimeoutError(f"no motor command for step {self.step_index} of episode {self.episode}") from None
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"no motor command for step {self.step_index} of episode {self.episode}") from None
+                if self._last_step is not None:
+                    self._publish(*self._last_step)
+                continue
             command = self._take(payload)
             if command is not None and (command.episode, command.step) == (self.episode, self.step_index):
                 return command.body

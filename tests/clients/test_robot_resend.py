@@ -1,0 +1,42 @@
+"""The robot SDK re-publishes an unanswered lockstep step (docs/protocol.md), so one lost message cannot stall it."""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+import numpy as np
+import pytest
+import zenoh
+
+from clients.robot import RobotLink
+from services import protocol as wire
+from services.bus import free_tcp_port, zenoh_config
+
+
+def test_an_unanswered_step_is_published_again_until_the_command_comes():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    agent = zenoh.open(zenoh_config("peer", [endpoint], []))
+    events: queue.SimpleQueue = queue.SimpleQueue()
+    subscriber = agent.declare_subscriber(wire.events_key("r1"), lambda s: events.put(s.payload.to_bytes()))
+    try:
+        with RobotLink("r1", connect=[endpoint], mode="peer", resend=0.2, timeout=20) as robot:
+            answer: dict = {}
+            waiting = threading.Thread(target=lambda: answer.update(robot.begin({"camera": np.zeros((4, 4, 3), np.uint8)})))
+            waiting.start()
+            seen = []
+            while len(seen) < 2:  # drop the first copy of step (0, 0), as a lossy link would
+                event = wire.decode_event(events.get(timeout=20), robot="r1", max_bytes=1 << 20)
+                seen.append((event.type, event.episode, event.step))
+            assert seen == [("episode_start", 0, 0)] * 2
+            agent.put(wire.motor_key("r1"), wire.encode_motor("r1", seq=1, episode=0, step=0, task="t", body={"action": 2}))
+            waiting.join(timeout=20)
+            assert answer == {"action": 2}
+    finally:
+        subscriber.undeclare()
+        agent.close()
+
+
+def test_bad_timing_settings_are_refused():
+    with pytest.raises(ValueError, match="resend"):
+        RobotLink("r1", connect=[], resend=0)
