@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from agent.base import StateDict, check_state_dict, load_rng_state, rng_state
-from agent.docking_views import view_prototypes
+from agent.docking_views import mirror_input, view_prototypes
 
 
 @dataclass
@@ -62,6 +62,13 @@ class DockingConfig:
       lifelong learner keeps learning at the lower rate. With constant rates the greedy policy of
       a complex run swings by up to 20 points between checks 100 trials apart and can collapse in
       the last 100 (docs/results.md, follow-up 3): stochastic-approximation step sizes let it settle.
+    * `mirror_actions`, `image_width` (not in the thesis; empty = off): the docking world is
+      left-right symmetric (the landmark, the start and docking regions, the action set), so every
+      transition also teaches its mirror image: the input with its columns reversed (the flat
+      input is `image_width` columns per row) and each action replaced by `mirror_actions[a]`
+      (e.g. left <-> right). After the real update the learner makes the same one-step update on
+      the mirrored transition. Trained networks otherwise fail on one side of the line far more
+      than on the other (docs/results.md, issue 3 follow-up 4).
     """
 
     n_inputs: int = 320  # 32 x 10 pixel image (Sec. 3.2)
@@ -81,6 +88,8 @@ class DockingConfig:
     lr_final: float = 1.0  # deviation if < 1: rates decay to this fraction (see above)
     lr_decay_start: int = 0  # learning episodes before the decay begins
     lr_decay_trials: int = 0  # episodes over which it falls to lr_final (0: at once)
+    mirror_actions: tuple[int, ...] = ()  # deviation if set: also learn each transition mirrored
+    image_width: int = 32  # columns of the flattened input image (used by the mirror)
 
     def __post_init__(self) -> None:
         for name in ("n_inputs", "n_features", "n_actions"):
@@ -111,6 +120,19 @@ class DockingConfig:
             raise ValueError(f"trace_lambda must lie in [0, 1], got {self.trace_lambda!r}")
         if self.rule not in ("nonlocal", "local"):
             raise ValueError(f"rule must be 'nonlocal' or 'local', got {self.rule!r}")
+        try:
+            self.mirror_actions = tuple(int(a) for a in self.mirror_actions)
+        except (TypeError, ValueError):
+            raise ValueError(f"mirror_actions must be a sequence of action indices, got {self.mirror_actions!r}") from None
+        if self.mirror_actions:
+            if sorted(self.mirror_actions) != list(range(self.n_actions)):
+                raise ValueError(f"mirror_actions must be a permutation of 0..{self.n_actions - 1}, "
+                                 f"got {self.mirror_actions!r}")
+            if any(self.mirror_actions[self.mirror_actions[a]] != a for a in range(self.n_actions)):
+                raise ValueError(f"mirror_actions must be its own inverse (a swap of pairs), got {self.mirror_actions!r}")
+            if not isinstance(self.image_width, (int, np.integer)) or self.image_width < 1 \
+                    or self.n_inputs % self.image_width:
+                raise ValueError(f"image_width must divide n_inputs = {self.n_inputs}, got {self.image_width!r}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,7 +283,9 @@ class DockingAgent:
             next_action = self._draw(s_next)
             v_next = value(self.Q, s_next, next_action)
         if self.learning:
-            self._learn(reward, v_next)
+            self._learn(self._pending_input, self._pending_action, reward, v_next)
+            if self.config.mirror_actions:
+                self._learn_mirrored(reward, I_next, next_action)
         if terminated or truncated:
             self._pending_action = -1
             return None
@@ -353,21 +377,32 @@ class DockingAgent:
     def _act(self, I: np.ndarray) -> int:
         return self._draw(features(self.W, I, self.config.beta_s))
 
-    def _learn(self, reward: float, v_next: float) -> None:
+    def _learn_mirrored(self, reward: float, I_next: np.ndarray, next_action: int | None) -> None:
+        """The one-step update of the pending transition's mirror image (see DockingConfig)."""
+        c = self.config
+        I = mirror_input(self._pending_input, c.image_width)
+        action = c.mirror_actions[self._pending_action]
+        v_next = 0.0
+        if next_action is not None:
+            s_next = features(self.W, mirror_input(I_next, c.image_width), c.beta_s)
+            v_next = value(self.Q, s_next, c.mirror_actions[next_action])
+        self._learn(I, action, reward, v_next, traces=False)
+
+    def _learn(self, I: np.ndarray, action: int, reward: float, v_next: float, traces: bool = True) -> None:
         c = self.config
         factor = rate_factor(self.episodes_learned - 1, c.lr_decay_start, c.lr_decay_trials, c.lr_final)
         lr_q, lr_w = c.lr_q * factor, c.lr_w * factor
-        I, action = self._pending_input, self._pending_action
         s = features(self.W, I, c.beta_s)
         v = value(self.Q, s, action)
         delta = td_error(reward, v_next, v, c.gamma)  # Eq. 3.6
-        self.last_delta = delta
+        if traces:
+            self.last_delta = delta
         # Both W rules are outer products row_coefficient_j * I_n; build only the coefficients.
         if c.rule == "nonlocal":  # Eq. 3.16, with Q before its update
             row_coefficient = delta * s * (self.Q[action] - self.Q[action] @ s)
         else:  # Eq. 3.8 without the bracket
             row_coefficient = delta * s
-        if c.trace_lambda > 0.0:
+        if c.trace_lambda > 0.0 and traces:
             # SARSA(lambda) (beyond the thesis): earlier (action, state) pairs of this episode
             # share delta, decayed by (gamma lambda) per step, so a reward reaches the far states
             # of a 20-step walk within one trial instead of one step back per trial. Replacing

@@ -10,6 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 
+def mirror_input(I: np.ndarray, width: int) -> np.ndarray:
+    """The flat image I (rows of `width` pixels, row by row) mirrored left-right."""
+    return I.reshape(-1, width)[:, ::-1].reshape(-1)
+
+
 def view_prototypes(views: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 20) -> np.ndarray:
     """k non-negative unit-length prototypes of `views` by spherical k-means (beyond the thesis).
 

@@ -4,7 +4,8 @@ World frame: the landmark's front sign stands at the origin; the robot starts on
 at yaw 0 faces +x, i.e. the landmark. The robot's pose is its torso (x, y) and heading yaw.
 
 * Landmark: leading lights (Fig. 3.1). A lower red triangle pointing up at x = 0 and an upper red
-  triangle pointing down 0.25 m behind it. Seen from the docking line (y = 0) their tips point at
+  triangle pointing down `landmark_depth` (default 0.25 m) behind it, `rear_scale` times the
+  front one's size (default 1). Seen from the docking line (y = 0) their tips point at
   each other; from the side the rear triangle shifts against the front one (perspective), and
   both shrink with distance.
 * Docking region: 8 cm across (|y| <= 0.04) and 20 cm deep (0.35 m <= -x <= 0.55 m).
@@ -27,7 +28,7 @@ import pybullet as p
 
 from sim.nao import Nao
 from sim.nao_model import CAMERA_VFOV_DEG
-from sim.preprocess import INPUT_SIZE, docking_input, roi_box
+from sim.preprocess import INPUT_SIZE, centred_roi, docking_input, roi_box
 from sim.world import room, static_box, static_cylinder, static_prism
 
 FORWARD, BACKWARD, LEFT, RIGHT, TURN_LEFT, TURN_RIGHT = range(6)
@@ -45,7 +46,8 @@ SIMPLE_DEPTH, COMPLEX_EXTRA_DEPTH = 0.30, 1.20
 
 RED = (0.9, 0.04, 0.04, 1.0)
 TRIANGLE_WIDTH, TRIANGLE_HEIGHT, TRIANGLE_THICKNESS = 0.09, 0.07, 0.02
-FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z, REAR_TRIANGLE_X = 0.43, 0.52, 0.25
+FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z = 0.43, 0.52
+LANDMARK_DEPTH = 0.25  # default distance of the rear sign behind the front one (m)
 # Walkable area (torso): the robot cannot walk into the landmark stand or the furniture.
 WALK_X, WALK_Y = (-2.8, -0.20), (-1.0, 1.0)
 
@@ -56,7 +58,8 @@ class DockingEnv(gym.Env):
     def __init__(self, scenario: str = "simple", turn_actions: bool = False, width: int = 160,
                  height: int = 120, step_noise: tuple[float, float] = DEFAULT_STEP_NOISE,
                  max_steps: int = 25, render_mode: str | None = None, difficulty: float | None = None,
-                 turn_step: float = TURN_STEP_RAD):
+                 turn_step: float = TURN_STEP_RAD, landmark_depth: float = LANDMARK_DEPTH,
+                 rear_scale: float = 1.0, roi_width: float = 1.0):
         if scenario not in ("simple", "complex"):
             raise ValueError(f"scenario must be 'simple' or 'complex', got {scenario!r}")
         if render_mode not in (None, "rgb_array"):
@@ -68,6 +71,13 @@ class DockingEnv(gym.Env):
         if not (math.isfinite(turn_step) and 0.0 < turn_step <= 0.5):
             raise ValueError(f"turn_step must lie in (0, 0.5] rad, got {turn_step!r}")
         self.turn_step = float(turn_step)  # rad per turn action (with turn_actions)
+        # The wall behind the landmark stands at x = 1.0; the rear sign must stay in front of it.
+        if not (math.isfinite(landmark_depth) and 0.05 <= landmark_depth <= 0.75):
+            raise ValueError(f"landmark_depth must lie in [0.05, 0.75] m, got {landmark_depth!r}")
+        if not (math.isfinite(rear_scale) and 0.5 <= rear_scale <= 2.5):
+            raise ValueError(f"rear_scale must lie in [0.5, 2.5], got {rear_scale!r}")
+        self.landmark_depth, self.rear_scale = float(landmark_depth), float(rear_scale)
+        self.roi = centred_roi(roi_width)  # the camera columns the 32 x 10 input covers
         self.scenario = scenario
         self.turn_actions = bool(turn_actions)
         self.width, self.height = int(width), int(height)
@@ -83,7 +93,7 @@ class DockingEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0.0, 1.0, (INPUT_SIZE,), np.float32)
         self.landmark_position = (0.0, 0.0)
         # Fails with a clear message, before any client exists, if the resolution is too small.
-        docking_input(np.zeros((self.height, self.width, 3), np.uint8))
+        docking_input(np.zeros((self.height, self.width, 3), np.uint8), self.roi)
         self.client = p.connect(p.DIRECT)
         self._build_world()
         self.robot = Nao(self.client, position=(-START_NEAR, 0.0))
@@ -100,11 +110,12 @@ class DockingEnv(gym.Env):
         c = self.client
         # Leading lights: lower triangle pointing up (front), upper triangle pointing down (rear).
         w, h = TRIANGLE_WIDTH / 2, TRIANGLE_HEIGHT
+        rw, rh, rx = w * self.rear_scale, h * self.rear_scale, self.landmark_depth
         static_prism(c, [(-w, 0.0), (w, 0.0), (0.0, h)], TRIANGLE_THICKNESS, (0.0, 0.0, FRONT_TRIANGLE_BASE_Z), RED)
-        static_prism(c, [(-w, h), (0.0, 0.0), (w, h)], TRIANGLE_THICKNESS, (REAR_TRIANGLE_X, 0.0, REAR_TRIANGLE_TIP_Z), RED)
+        static_prism(c, [(-rw, rh), (0.0, 0.0), (rw, rh)], TRIANGLE_THICKNESS, (rx, 0.0, REAR_TRIANGLE_TIP_Z), RED)
         grey = (0.55, 0.56, 0.58, 1.0)
         static_cylinder(c, 0.008, FRONT_TRIANGLE_BASE_Z, (0.012, 0.0, FRONT_TRIANGLE_BASE_Z / 2), grey)
-        static_cylinder(c, 0.008, REAR_TRIANGLE_TIP_Z + h, (REAR_TRIANGLE_X + 0.012, 0.0, (REAR_TRIANGLE_TIP_Z + h) / 2), grey)
+        static_cylinder(c, 0.008, REAR_TRIANGLE_TIP_Z + rh, (rx + 0.012, 0.0, (REAR_TRIANGLE_TIP_Z + rh) / 2), grey)
         static_box(c, (0.2, 0.12, 0.01), (0.13, 0.0, 0.01), grey)
         # Furniture; the reddish pieces (terracotta sofa, salmon armchair, maroon cushions) are
         # distractors that the colour threshold must reject.
@@ -156,7 +167,7 @@ class DockingEnv(gym.Env):
             "docking_region": [(-DOCK_FAR, -DOCK_HALF_WIDTH), (-DOCK_NEAR, -DOCK_HALF_WIDTH),
                                (-DOCK_NEAR, DOCK_HALF_WIDTH), (-DOCK_FAR, DOCK_HALF_WIDTH)],
             "start_region": [(-far, -far_w), (-START_NEAR, -near_w), (-START_NEAR, near_w), (-far, far_w)],
-            "landmark": [(0.0, 0.0), (REAR_TRIANGLE_X, 0.0)],
+            "landmark": [(0.0, 0.0), (self.landmark_depth, 0.0)],
         }
 
     @staticmethod
@@ -166,9 +177,10 @@ class DockingEnv(gym.Env):
     def landmark_points(self) -> np.ndarray:
         """World corners (6, 3) of the two triangles' faces towards the robot."""
         w, h = TRIANGLE_WIDTH / 2, TRIANGLE_HEIGHT
-        x0, x1 = -TRIANGLE_THICKNESS / 2, REAR_TRIANGLE_X - TRIANGLE_THICKNESS / 2
+        rw, rh = w * self.rear_scale, h * self.rear_scale
+        x0, x1 = -TRIANGLE_THICKNESS / 2, self.landmark_depth - TRIANGLE_THICKNESS / 2
         zf, zr = FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z
-        return np.array([(x0, -w, zf), (x0, w, zf), (x0, 0, zf + h), (x1, -w, zr + h), (x1, w, zr + h), (x1, 0, zr)])
+        return np.array([(x0, -w, zf), (x0, w, zf), (x0, 0, zf + h), (x1, -rw, zr + rh), (x1, rw, zr + rh), (x1, 0, zr)])
 
     def _project(self, points: np.ndarray) -> np.ndarray:
         """Pixel (row, col) of world points in the top camera; NaN for points behind it."""
@@ -185,7 +197,7 @@ class DockingEnv(gym.Env):
 
     def landmark_in_roi(self, whole: bool) -> bool:
         """Whether the landmark (all corners if `whole`, else its centre) projects into the ROI."""
-        top, bottom, left, right = roi_box(self.height, self.width)
+        top, bottom, left, right = roi_box(self.height, self.width, self.roi)
         points = self.landmark_points()
         if not whole:
             points = points[[2, 5]].mean(axis=0, keepdims=True)  # between the two tips
@@ -299,7 +311,7 @@ class DockingEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         self.last_frame = self.robot.camera_frame("CameraTop", self.width, self.height)
-        return docking_input(self.last_frame)
+        return docking_input(self.last_frame, self.roi)
 
     def _info(self) -> dict:
         x, y, yaw = self._pose

@@ -28,20 +28,31 @@ INPUT_SIZE = INPUT_WIDTH * INPUT_HEIGHT
 # landmark spans rows 0.34..0.78 of the top camera at the nearest docking pose (0.35 m) and
 # shrinks towards row 0.5 with distance (see docs/nao.md).
 ROI = (0.30, 0.80, 0.0, 1.0)
+Roi = tuple[float, float, float, float]
+
+
+def centred_roi(width: float) -> Roi:
+    """The default ROI's rows, narrowed to the central `width` fraction of the columns, so that the
+    32 input columns cover a smaller angle: 1 / width times finer bearing and parallax (beyond the
+    thesis's band; a landmark further off-centre than the ROI leaves the input)."""
+    width = float(width)
+    if not 0.2 <= width <= 1.0:
+        raise ValueError(f"ROI width must lie in [0.2, 1], got {width!r}")
+    return (ROI[0], ROI[1], 0.5 - width / 2, 0.5 + width / 2)
 # OpenCV HSV: hue in [0, 180) (half degrees), saturation and value in [0, 255].
 RED_HUE_HALF_DEG = 6
 MIN_SATURATION = int(round(0.65 * 255))
 MIN_VALUE = int(round(0.55 * 255))
 
 
-def _check_frame(frame: np.ndarray) -> None:
+def _check_frame(frame: np.ndarray, roi: Roi = ROI) -> None:
     if not isinstance(frame, np.ndarray):
         raise ValueError(f"frame must be a numpy array, got {type(frame).__name__}")
     if frame.dtype != np.uint8:
         raise ValueError(f"frame must be uint8 RGB, got dtype {frame.dtype}")
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
-    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
     if bottom - top < INPUT_HEIGHT or right - left < INPUT_WIDTH:
         raise ValueError(
             f"frame {frame.shape[1]}x{frame.shape[0]} is too small: its ROI must be at least "
@@ -49,9 +60,9 @@ def _check_frame(frame: np.ndarray) -> None:
         )
 
 
-def roi_box(height: int, width: int) -> tuple[int, int, int, int]:
+def roi_box(height: int, width: int, roi: Roi = ROI) -> tuple[int, int, int, int]:
     """Pixel bounds (top, bottom, left, right) of the ROI in a frame of this size (end exclusive)."""
-    top, bottom, left, right = ROI
+    top, bottom, left, right = roi
     return (int(round(top * height)), int(round(bottom * height)),
             int(round(left * width)), int(round(right * width)))
 
@@ -65,22 +76,22 @@ def red_mask(rgb: np.ndarray) -> np.ndarray:
     return cv2.bitwise_or(low, high)
 
 
-def docking_input(frame: np.ndarray) -> np.ndarray:
+def docking_input(frame: np.ndarray, roi: Roi = ROI) -> np.ndarray:
     """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1]."""
-    _check_frame(frame)
-    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    _check_frame(frame, roi)
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
     mask = red_mask(frame[top:bottom, left:right])
     small = cv2.resize(mask, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
     return (small.astype(np.float32) / np.float32(255.0)).reshape(INPUT_SIZE)
 
 
-def roi_overlay(frame: np.ndarray, dash: int = 3) -> np.ndarray:
+def roi_overlay(frame: np.ndarray, dash: int = 3, roi: Roi = ROI) -> np.ndarray:
     """Copy of the frame with the ROI drawn as a white dotted rectangle (as in thesis Fig. 3.2 B)."""
-    _check_frame(frame)
+    _check_frame(frame, roi)
     if int(dash) < 1:
         raise ValueError(f"dash must be >= 1 pixel, got {dash}")
     out = frame.copy()
-    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1])
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
     on_rows = (np.arange(left, right) // dash) % 2 == 0
     on_cols = (np.arange(top, bottom) // dash) % 2 == 0
     for row in (top, bottom - 1):

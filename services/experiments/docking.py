@@ -53,6 +53,9 @@ class DockingRun:
     seed: int = 0
     turn_actions: bool = False
     turn_step: float | None = None  # rad per turn action; None: the env's 0.15
+    landmark_depth: float | None = None  # rear sign behind the front one (m); None: the env's 0.25
+    rear_scale: float | None = None  # rear sign's size over the front one's; None: the env's 1
+    roi_width: float | None = None  # central share of the camera columns the input covers; None: 1
     rule: str = "nonlocal"
     train_trials: int | None = None  # simple: 300 (stops at perfect probe); complex: 2000
     test_trials: int | None = None  # simple: 200; complex: 725
@@ -77,6 +80,7 @@ class DockingRun:
     lr_final: float = 1.0  # < 1: both rates decay linearly to this fraction once the region is full size
     select_best: int = 0  # > 0: validation starts per check; the best check's weights are tested
     select_every: int = 100  # training trials between those checks
+    mirror: bool = False  # also learn every transition mirrored left-right (DockingConfig.mirror_actions)
     preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
@@ -96,6 +100,12 @@ class DockingRun:
             raise ValueError(f"curriculum must be 'linear' or 'gated', got {self.curriculum!r}")
         if self.view_yaw_std is not None and not (0.0 <= self.view_yaw_std <= 1.0):
             raise ValueError(f"view_yaw_std must lie in [0, 1] rad, got {self.view_yaw_std}")
+        if self.landmark_depth is not None and not (0.05 <= self.landmark_depth <= 0.75):
+            raise ValueError(f"landmark_depth must lie in [0.05, 0.75] m, got {self.landmark_depth}")
+        if self.rear_scale is not None and not (0.5 <= self.rear_scale <= 2.5):
+            raise ValueError(f"rear_scale must lie in [0.5, 2.5], got {self.rear_scale}")
+        if self.roi_width is not None and not (0.2 <= self.roi_width <= 1.0):
+            raise ValueError(f"roi_width must lie in [0.2, 1], got {self.roi_width}")
         if self.n_features is not None and self.n_features < 1:
             raise ValueError(f"n_features must be >= 1, got {self.n_features}")
         if self.w_init_views < 0:
@@ -180,12 +190,13 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     from agent.docking import DockingAgent, DockingConfig
     from services.experiments.docking_selection import BestPolicy
     from services.experiments.docking_plots import plot_learning, plot_receptive_fields, plot_trajectories
-    from services.tasks.docking import GatedCurriculum
+    from services.tasks.docking import MIRROR_ACTIONS, GatedCurriculum
 
     start = time.perf_counter()
     make = dict(scenario=run.scenario, turn_actions=run.turn_actions)
-    if run.turn_step is not None:
-        make["turn_step"] = run.turn_step
+    for key in ("turn_step", "landmark_depth", "rear_scale", "roi_width"):
+        if getattr(run, key) is not None:
+            make[key] = getattr(run, key)
     train_env = gym.make("enact/Docking-v0", **make).unwrapped
     eval_env = gym.make("enact/Docking-v0", **make).unwrapped
     overrides = {
@@ -202,6 +213,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     if run.lr_final < 1.0:  # decay from full size, reaching lr_final at the last training trial
         overrides.update(lr_final=run.lr_final, lr_decay_start=full_size_trial,
                          lr_decay_trials=max(run.train_trials - 1 - full_size_trial, 0))
+    if run.mirror:
+        overrides["mirror_actions"] = MIRROR_ACTIONS[: int(train_env.action_space.n)]
     config = DockingConfig(
         n_features=run.n_features or (4 if run.scenario == "simple" else 36),
         n_actions=int(train_env.action_space.n),
@@ -343,6 +356,9 @@ def register(groups) -> None:
         seed: int = typer.Option(0, help="seeds the network and the training start poses"),
         turn_actions: bool = typer.Option(False, "--turn-actions", help="add turn-left / turn-right"),
         turn_step: float = typer.Option(None, help="rad per turn action (default 0.15)"),
+        landmark_depth: float = typer.Option(None, help="m from the front sign to the rear one (default 0.25)"),
+        rear_scale: float = typer.Option(None, help="rear sign's size over the front one's (default 1)"),
+        roi_width: float = typer.Option(None, help="central share of the camera columns the input covers (default 1)"),
         preset: str = typer.Option(None, help="named settings beyond the thesis, e.g. 'enact' (see PRESETS)"),
         rule: str = typer.Option(None, help="feature rule: nonlocal (Eq. 3.16, default) or local"),
         train_trials: int = typer.Option(None, help="default: simple 300 (stops at perfect), complex 2000"),
@@ -380,20 +396,23 @@ def register(groups) -> None:
             None, help="beyond the thesis: validation starts per check; the best check's weights are tested (0: off)"
         ),
         select_every: int = typer.Option(None, help="training trials between --select-best checks (100)"),
+        mirror: bool = typer.Option(
+            None, "--mirror/--no-mirror", help="beyond the thesis: also learn every transition mirrored left-right"
+        ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
         try:
             run = run_from_options(
                 preset, scenario=scenario, seed=seed, turn_actions=turn_actions, turn_step=turn_step, rule=rule,
-                train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
+                landmark_depth=landmark_depth, rear_scale=rear_scale, roi_width=roi_width, train_trials=train_trials, test_trials=test_trials, probe_trials=probe_trials,
                 stop_when_perfect=stop_when_perfect, curriculum_fraction=curriculum_fraction,
                 lr_q=lr_q, lr_w=lr_w, beta_s=beta_s, beta_a_train=beta_a_train, beta_a_test=beta_a_test,
                 trace_lambda=trace_lambda, n_features=n_features,
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, lr_final=lr_final,
-                select_best=select_best, select_every=select_every, out=out,
+                select_best=select_best, select_every=select_every, mirror=mirror, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

@@ -54,7 +54,7 @@ def preset_params(preset: str | None) -> dict[str, Any]:
         raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
     task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
                  "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step",
-                 "lr_final", "turn_step")  # the decay's start and span follow from the trial counts (run_docking_service)
+                 "lr_final", "turn_step", "mirror")  # the decay's start and span follow from the trial counts (run_docking_service)
     protocol_only = ("stop_when_perfect", "probe_trials")  # the in-process loop's, not the learner's
     unknown = sorted(set(PRESETS[preset]) - set(task_keys) - set(protocol_only))
     if unknown:
@@ -64,7 +64,8 @@ def preset_params(preset: str | None) -> dict[str, Any]:
 
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
                         turn_actions: bool = False, preset: str | None = None,
-                        turn_step: float | None = None) -> dict[str, Any]:
+                        turn_step: float | None = None, lr_final: float | None = None,
+                        mirror: bool | None = None) -> dict[str, Any]:
     import httpx
 
     from services.bus import free_tcp_port
@@ -78,8 +79,9 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
     try:
         with httpx.Client(base_url=stack.base_url, timeout=60) as client:
             params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset)}
-            if turn_step is not None:
-                params["turn_step"] = turn_step
+            for key, value in (("turn_step", turn_step), ("lr_final", lr_final), ("mirror", mirror)):
+                if value is not None:  # given on the command line: wins over the preset
+                    params[key] = value
             if scenario == "complex":
                 params["curriculum_trials"] = max(1, train_trials // 2)
             if params.get("lr_final", 1.0) < 1.0:  # as in-process: from full size to the last training trial
@@ -132,6 +134,8 @@ def register(groups) -> None:
         seed: int = typer.Option(0),
         preset: str = typer.Option(None, help="settings preset of `experiment docking`, e.g. enact"),
         turn_step: float = typer.Option(None, help="rad per turn action (default 0.15)"),
+        lr_final: float = typer.Option(None, help="rates decay linearly to this fraction once the region is full size"),
+        mirror: bool = typer.Option(None, "--mirror/--no-mirror", help="also learn every transition mirrored"),
         out: Path = typer.Option(Path("results")),
     ) -> None:
         """Docking through the services (HTTP + Zenoh), with a checkpoint-restore check."""
@@ -143,5 +147,8 @@ def register(groups) -> None:
             preset_params(preset)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
-        result = run_docking_service(scenario, train, test, seed, out, turn_actions, preset, turn_step)
+        if lr_final is not None and not 0.0 <= lr_final <= 1.0:
+            raise typer.BadParameter("lr_final must lie in [0, 1]")
+        result = run_docking_service(scenario, train, test, seed, out, turn_actions, preset, turn_step, lr_final,
+                                     mirror)
         typer.echo(json.dumps(result, indent=2))

@@ -13,7 +13,8 @@ curriculum, the linear floor). Beyond the thesis: `w_init_views` (int: the agent
 many views over the start region, with its own DockingEnv, and starts W on their prototypes) and
 `curriculum` ("linear" | "gated", with `gate_success`, `gate_window`, `gate_step`), and the rate
 decay `lr_final` (fraction in [0, 1]), `lr_decay_start`, `lr_decay_trials` (learning episodes; see
-`agent.docking.DockingConfig`), and `turn_step` (rad per turn action, default 0.15).
+`agent.docking.DockingConfig`), `turn_step` (rad per turn action, default 0.15), and `mirror`
+(bool: also learn every transition mirrored left-right, `DockingConfig.mirror_actions`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from services.tasks.base import StreamSpec, TaskKind, known_params
 _SCENARIOS = ("simple", "complex")
 _LEARNER_KEYS = ("rule", "n_features", "lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread",
                  "normalize_input", "trace_lambda", "lr_final", "lr_decay_start", "lr_decay_trials")
-_WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step", "turn_step")
+_WORLD_KEYS = ("w_init_views", "curriculum", "gate_success", "gate_window", "gate_step", "turn_step", "mirror")
+MIRROR_ACTIONS = (0, 1, 3, 2, 5, 4)  # forward, backward, left <-> right, turn left <-> turn right
 VIEW_SEED_BASE = 3_000_000  # as in services/experiments/docking.py
 
 
@@ -64,8 +66,9 @@ def check_params(params: Mapping[str, Any]) -> dict[str, Any]:
     for key in ("lr_decay_start", "lr_decay_trials"):
         if key in out and (not isinstance(out[key], int) or isinstance(out[key], bool) or not 0 <= out[key] <= 10**9):
             raise ValueError(f"{key} must be a non-negative integer")
-    if "normalize_input" in out and not isinstance(out["normalize_input"], bool):
-        raise ValueError("normalize_input must be a boolean")
+    for key in ("normalize_input", "mirror"):
+        if key in out and not isinstance(out[key], bool):
+            raise ValueError(f"{key} must be a boolean")
     if "w_init_spread" in out and (not isinstance(out["w_init_spread"], (int, float))
                                    or isinstance(out["w_init_spread"], bool) or not 0 < out["w_init_spread"] <= 1):
         raise ValueError("w_init_spread must be a number in (0, 1]")
@@ -92,8 +95,10 @@ def make_learner(params: Mapping[str, Any], seed: int):
     from agent.docking import DockingAgent, DockingConfig
 
     names = {f.name for f in fields(DockingConfig)}
+    n_actions = 6 if params.get("turn_actions") else 4
     config = DockingConfig(
-        n_actions=6 if params.get("turn_actions") else 4,
+        n_actions=n_actions,
+        mirror_actions=MIRROR_ACTIONS[:n_actions] if params.get("mirror") else (),
         **{k: params[k] for k in _LEARNER_KEYS if k in params and k in names},
     )
     agent = DockingAgent(config, seed=seed)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agent.docking import DockingAgent, DockingConfig, features, rate_factor, value
-from agent.docking_views import view_prototypes
+from agent.docking_views import mirror_input, view_prototypes
 
 
 def clustered_views(rng: np.random.Generator, centres: np.ndarray, per_cluster: int) -> np.ndarray:
@@ -161,3 +161,61 @@ def test_rate_decay_scales_both_updates_by_episode_and_survives_a_checkpoint():
         DockingConfig(lr_final=1.5)
     with pytest.raises(ValueError, match="lr_decay_start"):
         DockingConfig(lr_decay_start=-1)
+
+
+def test_mirror_input_reverses_each_row_and_is_its_own_inverse():
+    I = np.arange(12.0)  # 3 rows of 4 pixels
+    np.testing.assert_array_equal(mirror_input(I, 4), [3, 2, 1, 0, 7, 6, 5, 4, 11, 10, 9, 8])
+    np.testing.assert_array_equal(mirror_input(mirror_input(I, 4), 4), I)
+
+
+def mirror_world(mirror: bool) -> tuple[DockingAgent, np.ndarray, np.ndarray]:
+    """Two units started on a 'landmark left' and a 'landmark right' view of a 2 x 4 image."""
+    left_view = np.array([1.0, 0.5, 0, 0, 1.0, 0, 0, 0])
+    right_view = mirror_input(left_view, 4)
+    config = DockingConfig(n_inputs=8, n_features=2, n_actions=4, beta_a_train=1.0, image_width=4,
+                           mirror_actions=(0, 1, 3, 2) if mirror else ())
+    agent = DockingAgent(config, seed=3)
+    agent.W[:] = np.stack([left_view, right_view]) / np.linalg.norm(left_view)
+    return agent, left_view, right_view
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_mirror_teaches_the_unseen_side(mirror):
+    """Rewarded only for stepping left when the landmark is on the left; with the mirror the
+    agent also learns to step right when it is on the right (left = 2, right = 3)."""
+    agent, left_view, right_view = mirror_world(mirror)
+    q_right_before = agent.Q[:, 1].copy()
+    for _ in range(300):
+        action = agent.begin_episode(left_view)
+        agent.step(1.0 if action == 2 else 0.0, left_view, terminated=True, truncated=False)
+    assert agent.greedy_action(left_view) == 2
+    if mirror:
+        assert agent.greedy_action(right_view) == 3
+        assert agent.Q[3, 1] > 0.9 and agent.Q[2, 1] < 0.1
+    else:  # the right-view unit never won, so its action values never moved
+        np.testing.assert_allclose(agent.Q[:, 1], q_right_before, atol=1e-9)
+
+
+def test_mirrored_update_is_the_real_update_of_the_mirrored_transition():
+    agent, left_view, right_view = mirror_world(True)
+    plain, _, _ = mirror_world(False)
+    plain.W, plain.Q = agent.W.copy(), agent.Q.copy()
+    agent.rng = np.random.default_rng(7)
+    plain.rng = np.random.default_rng(7)
+    a = agent.begin_episode(left_view)
+    assert plain.begin_episode(left_view) == a
+    next_a = agent.step(0.5, right_view, terminated=False, truncated=False)
+    assert plain.step(0.5, right_view, terminated=False, truncated=False) == next_a
+    # by hand: the mirrored transition (right view, mirrored action) -> (left view, mirrored next action)
+    s_next = features(plain.W, left_view, plain.config.beta_s)
+    plain._learn(right_view, (0, 1, 3, 2)[a], 0.5, value(plain.Q, s_next, (0, 1, 3, 2)[next_a]), traces=False)
+    np.testing.assert_allclose(agent.W, plain.W, atol=1e-12)
+    np.testing.assert_allclose(agent.Q, plain.Q, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [dict(mirror_actions=(0, 1, 2)), dict(mirror_actions=(1, 2, 3, 0)),
+                                 dict(mirror_actions=("a", 1, 3, 2)), dict(mirror_actions=(0, 1, 3, 2), image_width=7)])
+def test_bad_mirror_settings_are_refused(bad):
+    with pytest.raises(ValueError, match="mirror_actions|image_width"):
+        DockingConfig(n_inputs=8, n_actions=4, **{"image_width": 4, **bad})

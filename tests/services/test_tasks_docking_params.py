@@ -98,3 +98,14 @@ def test_turn_step_reaches_the_world_and_bad_ones_are_refused():
                 {"turn_step": "0.03"}):
         with pytest.raises(ValueError, match="turn_step"):
             check_params({"scenario": "complex", **bad})
+
+
+def test_mirror_param_sets_the_learners_action_mirror_and_bad_ones_are_refused():
+    four = make_learner(check_params({"scenario": "simple", "mirror": True}), seed=0).config
+    six = make_learner(check_params({"scenario": "complex", "turn_actions": True, "mirror": True}), seed=0).config
+    plain = make_learner(check_params({"scenario": "simple"}), seed=0).config
+    assert four.mirror_actions == (0, 1, 3, 2) and six.mirror_actions == (0, 1, 3, 2, 5, 4)
+    assert plain.mirror_actions == ()
+    for bad in ({"mirror": 1}, {"mirror": "yes"}, {"mirror": None}):
+        with pytest.raises(ValueError, match="mirror"):
+            check_params({"scenario": "simple", **bad})

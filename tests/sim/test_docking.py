@@ -95,7 +95,8 @@ def test_difficulty_and_options_are_checked():
     assert easy.start_depth() == pytest.approx(0.3)
     easy.close()
     for bad in ({"scenario": "simple", "difficulty": 0.5}, {"scenario": "complex", "difficulty": -0.1}, {"scenario": "hard"}, {"step_noise": (-1.0, 0.0)}, {"max_steps": 0}, {"render_mode": "human"},
-                {"width": 20, "height": 10}, {"turn_step": 0.0}, {"turn_step": 0.6}, {"turn_step": float("nan")}):
+                {"width": 20, "height": 10}, {"turn_step": 0.0}, {"turn_step": 0.6}, {"turn_step": float("nan")},
+                {"landmark_depth": 0.01}, {"landmark_depth": 0.9}, {"rear_scale": 0.2}, {"rear_scale": float("inf")}, {"roi_width": 0.1}, {"roi_width": 1.5}):
         with pytest.raises(ValueError):
             DockingEnv(**bad)
 
@@ -131,6 +132,42 @@ def test_turn_step_sets_the_turn_actions_angle():
         assert info["pose"][2] == pytest.approx(-0.05)
     finally:
         env.close()
+
+
+def test_roi_width_sets_the_columns_the_input_covers():
+    from sim.preprocess import centred_roi
+
+    env = DockingEnv(scenario="complex", roi_width=0.6)
+    try:
+        obs, _ = env.reset(seed=4)
+        assert env.roi == centred_roi(0.6)
+        np.testing.assert_array_equal(obs, docking_input(env.last_frame, env.roi))
+        assert not np.array_equal(obs, docking_input(env.last_frame))
+        env._set_pose(-0.4, 0.0, 0.45)  # turned 26 degrees away: outside the central 60 %, inside the full band
+        assert env.landmark_in_roi(whole=False) is False and env._observe().sum() == 0
+        assert docking_input(env.last_frame).sum() > 0
+    finally:
+        env.close()
+
+
+def test_a_deeper_rear_sign_shows_more_parallax_from_the_side():
+    """The rear sign's shift against the front one, seen from 8 cm off the line, grows with its depth."""
+    shifts = {}
+    for depth, scale in ((0.25, 1.0), (0.6, 2.0)):
+        env = DockingEnv(scenario="complex", landmark_depth=depth, rear_scale=scale)
+        try:
+            env.reset(seed=0)
+            env._set_pose(-0.45, 0.08, 0.0)
+            rows, cols = env._project(env.landmark_points()).T
+            assert np.all(np.isfinite(rows)) and env.landmark_in_roi(whole=True)
+            front_tip, rear_tip = cols[2], cols[5]
+            shifts[depth] = front_tip - rear_tip  # robot left of the line: the rear sign appears further left
+            image = env._observe().reshape(10, 32)
+            assert image[:3].sum() > 0 and image[5:].sum() > 0  # both signs are in the input
+            assert env.geometry()["landmark"][1] == (depth, 0.0)
+        finally:
+            env.close()
+    assert shifts[0.25] > 0 and shifts[0.6] > 1.4 * shifts[0.25]
 
 
 def test_four_action_env_rejects_turns_and_step_before_reset():

@@ -120,3 +120,28 @@ def test_red_mask_matches_its_definition_on_random_pixels():
     hue, sat, val = hsv[..., 0], hsv[..., 1], hsv[..., 2]
     expected = ((hue <= RED_HUE_HALF_DEG) | (hue >= 180 - RED_HUE_HALF_DEG)) & (sat >= MIN_SATURATION) & (val >= MIN_VALUE)
     np.testing.assert_array_equal(red_mask(rgb) > 0, expected)
+
+
+def test_a_centred_roi_keeps_the_rows_and_narrows_the_columns():
+    from sim.preprocess import centred_roi
+
+    assert centred_roi(1.0) == ROI
+    top, bottom, left, right = centred_roi(0.6)
+    assert (top, bottom) == ROI[:2] and (left, right) == pytest.approx((0.2, 0.8))
+    assert roi_box(120, 160, centred_roi(0.6)) == (36, 96, 32, 128)
+    for bad in (0.1, 1.2, float("nan")):
+        with pytest.raises(ValueError, match="ROI width"):
+            centred_roi(bad)
+
+
+def test_a_narrower_roi_spreads_the_same_blob_over_more_input_columns():
+    from sim.preprocess import centred_roi
+
+    frame = np.zeros((120, 160, 3), np.uint8)
+    frame[60:70, 76:84] = (230, 10, 10)  # an 8-pixel-wide red blob in the middle
+    wide = docking_input(frame).reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    narrow = docking_input(frame, centred_roi(0.5)).reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    assert (wide.sum(axis=0) > 0).sum() < (narrow.sum(axis=0) > 0).sum()
+    frame[:] = 0
+    frame[60:70, 4:12] = (230, 10, 10)  # near the frame's left edge: outside the narrow ROI
+    assert docking_input(frame).sum() > 0 and docking_input(frame, centred_roi(0.5)).sum() == 0
