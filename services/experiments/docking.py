@@ -41,7 +41,7 @@ VALIDATION_SEED_BASE = 4_000_000  # --select-best checks (never the test starts)
 # DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
 PRESETS: dict[str, dict[str, Any]] = {
     "enact": dict(normalize_input=True, beta_a_train=30.0, beta_a_test=1000.0, lr_w=0.3, w_init_spread=0.1,
-                  w_init_views=500, stop_when_perfect=False),
+                  w_init_views=500, stop_when_perfect=False, mirror=True, lr_final=0.1),
 }
 
 

@@ -32,5 +32,6 @@ def test_cli_preset_run_records_preset_and_config(tmp_path):
     assert data["run"]["preset"] == "enact" and data["run"]["w_init_views"] == 6
     assert data["config"]["normalize_input"] is PRESETS["enact"]["normalize_input"]
     assert data["config"]["beta_a_train"] == PRESETS["enact"]["beta_a_train"]
+    assert data["config"]["mirror_actions"] == [0, 1, 3, 2] and data["config"]["lr_final"] == 0.1
     refused = CliRunner().invoke(make_app(), ["experiment", "docking", "--preset", "nope", "--out", str(tmp_path)])
     assert refused.exit_code != 0 and "preset" in refused.output
