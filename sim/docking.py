@@ -213,9 +213,15 @@ class DockingEnv(gym.Env):
             if self.scenario != "complex":
                 raise ValueError("difficulty only applies to scenario='complex'; the simple start region is fixed")
             self.difficulty = self._check_difficulty(options.pop("difficulty"))
+        close_start = options.pop("close_start", False)
+        if not isinstance(close_start, bool):
+            raise ValueError(f"close_start must be a boolean, got {close_start!r}")
         if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty' is known")
-        self._sample_pose(self.np_random, START_NEAR, self.start_depth(), 0.0)
+            raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty' and 'close_start' are known")
+        if close_start:
+            self._sample_close_pose(self.np_random)
+        else:
+            self._sample_pose(self.np_random, START_NEAR, self.start_depth(), 0.0)
         self._steps = 0
         return self._observe(), self._info()
 
@@ -236,6 +242,18 @@ class DockingEnv(gym.Env):
             if self.landmark_in_roi(whole=whole):
                 return
         raise RuntimeError("no pose with the landmark in view")  # a bad edit of the geometry
+
+    def _sample_close_pose(self, rng: np.random.Generator) -> None:
+        """A start closer than the docking region (distance 0.20..0.35 m, |y| <= 0.10 m, yaw 0),
+        where the robot ends up after walking past the region off the line: only a backward step
+        gets it back. Not a thesis start; a training option (`reset(options={"close_start": True})`)."""
+        near = -WALK_X[1]
+        for _ in range(1000):
+            distance = near + (DOCK_NEAR - near) * rng.random()
+            self._set_pose(-distance, START_HALF_WIDTH_NEAR * (2.0 * rng.random() - 1.0), 0.0)
+            if self.landmark_in_roi(whole=False):
+                return
+        raise RuntimeError("no close pose with the landmark in view")
 
     def sample_views(self, n: int, seed: int, yaw_std: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
         """n network inputs (n, 320) rendered at random poses and those poses (n, 3).

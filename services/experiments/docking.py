@@ -37,6 +37,7 @@ PROBE_SEED_BASE = 1_000_000  # probe and test episodes are seeded apart from tra
 TEST_SEED_BASE = 2_000_000
 VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
 VALIDATION_SEED_BASE = 4_000_000  # --select-best checks (never the test starts)
+CLOSE_START_SEED_BASE = 5_000_000  # --close-starts: which training trials start too close
 # Named settings beyond the thesis (`--preset NAME`); options given on the command line win.
 # DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -81,6 +82,7 @@ class DockingRun:
     select_best: int = 0  # > 0: validation starts per check; the best check's weights are tested
     select_every: int = 100  # training trials between those checks
     mirror: bool = False  # also learn every transition mirrored left-right (DockingConfig.mirror_actions)
+    close_starts: float = 0.0  # share of training trials started closer than the region (0.20-0.35 m)
     preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
@@ -104,6 +106,8 @@ class DockingRun:
             raise ValueError(f"landmark_depth must lie in [0.05, 0.75] m, got {self.landmark_depth}")
         if self.rear_scale is not None and not (0.5 <= self.rear_scale <= 2.5):
             raise ValueError(f"rear_scale must lie in [0.5, 2.5], got {self.rear_scale}")
+        if not 0.0 <= self.close_starts <= 1.0:
+            raise ValueError(f"close_starts must lie in [0, 1], got {self.close_starts}")
         if self.roi_width is not None and not (0.2 <= self.roi_width <= 1.0):
             raise ValueError(f"roi_width must lie in [0.2, 1], got {self.roi_width}")
         if self.n_features is not None and self.n_features < 1:
@@ -136,9 +140,12 @@ class _Timer:
         self.steps = 0
 
 
-def run_episode(env, agent, timer: _Timer, *, seed=None, difficulty=None) -> dict[str, Any]:
+def run_episode(env, agent, timer: _Timer, *, seed=None, difficulty=None, close_start=False) -> dict[str, Any]:
     """One trial, driven exactly like the agent service drives a learner."""
-    options = None if difficulty is None else {"difficulty": float(difficulty)}
+    options = {} if difficulty is None else {"difficulty": float(difficulty)}
+    if close_start:
+        options["close_start"] = True
+    options = options or None
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed, options=options)
     t1 = time.perf_counter()
@@ -243,18 +250,21 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         selector = BestPolicy(run.select_every, max(full_size_trial, run.select_every), run.train_trials)
     validation_trials = 0
     train_env.reset(seed=run.seed)  # seeds the training start poses; later resets continue
+    close_rng = np.random.default_rng(CLOSE_START_SEED_BASE + run.seed)  # which trials start too close
     for trial in range(run.train_trials):
         difficulty = None
         if gate is not None:
             difficulty = gate.difficulty
         elif curriculum:
             difficulty = min(1.0, trial / (run.curriculum_fraction * run.train_trials))
-        episode = run_episode(train_env, agent, timer, difficulty=difficulty)
+        close_start = bool(run.close_starts) and close_rng.random() < run.close_starts
+        episode = run_episode(train_env, agent, timer, difficulty=difficulty, close_start=close_start)
         if gate is not None:
             gate.record(episode["success"])
         rewards += int(episode["reward"] > 0)
         train_log.append(
-            {"success": episode["success"], "steps": episode["steps"], "difficulty": difficulty}
+            {"success": episode["success"], "steps": episode["steps"], "difficulty": difficulty,
+             "close_start": close_start}
         )
         if run.scenario == "simple" and episode["reward"] > 0 and rewards_until_perfect is None:
             probe = evaluate(eval_env, agent, timer, run.probe_trials, PROBE_SEED_BASE, None, True)
@@ -295,6 +305,7 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         ],
         "probes": probes,
         "validation_trials": validation_trials,
+        "close_start_trials": sum(e["close_start"] for e in train_log),
         "validation": selector.checks if selector is not None else [],
         "selected_trial": selected["trial"] if selected else None,
         "train_success_by_block": _blocks([e["success"] for e in train_log], 100 if curriculum else 10),
@@ -399,6 +410,9 @@ def register(groups) -> None:
         mirror: bool = typer.Option(
             None, "--mirror/--no-mirror", help="beyond the thesis: also learn every transition mirrored left-right"
         ),
+        close_starts: float = typer.Option(
+            None, help="beyond the thesis: share of training trials started closer than the region (0: off)"
+        ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -412,7 +426,8 @@ def register(groups) -> None:
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, lr_final=lr_final,
-                select_best=select_best, select_every=select_every, mirror=mirror, out=out,
+                select_best=select_best, select_every=select_every, mirror=mirror,
+                close_starts=close_starts, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

@@ -48,3 +48,19 @@ def test_bad_options_are_refused(tmp_path):
     assert not list(tmp_path.iterdir())
     run = DockingRun(scenario="complex", turn_actions=True, rule="local")
     assert (run.train_trials, run.test_trials, run.tag) == (2000, 725, "docking-complex-turns-local")
+
+
+def test_world_and_training_options_reach_the_run(tmp_path):
+    """--close-starts, --mirror, --landmark-depth / --rear-scale / --roi-width end up in the run."""
+    args = ["experiment", "docking", "--scenario", "complex", "--seed", "1", "--train-trials", "6",
+            "--test-trials", "2", "--close-starts", "1.0", "--mirror", "--landmark-depth", "0.4",
+            "--rear-scale", "1.5", "--roi-width", "0.8", "--out", str(tmp_path)]
+    result = CliRunner().invoke(make_app(), args)
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    data = json.loads((tmp_path / "docking-complex.json").read_text())
+    assert data["close_start_trials"] == 6  # every training trial started too close
+    assert data["config"]["mirror_actions"] == [0, 1, 3, 2]
+    assert (data["run"]["landmark_depth"], data["run"]["rear_scale"], data["run"]["roi_width"]) == (0.4, 1.5, 0.8)
+    for bad in (["--close-starts", "1.5"], ["--roi-width", "0.1"], ["--landmark-depth", "2"]):
+        refused = CliRunner().invoke(make_app(), ["experiment", "docking", *bad, "--out", str(tmp_path / "bad")])
+        assert refused.exit_code != 0

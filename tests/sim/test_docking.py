@@ -134,6 +134,22 @@ def test_turn_step_sets_the_turn_actions_angle():
         env.close()
 
 
+def test_close_starts_put_the_robot_between_the_stand_and_the_region():
+    env = DockingEnv(scenario="complex")
+    try:
+        for k in range(30):
+            _, info = env.reset(seed=k, options={"close_start": True, "difficulty": 1.0})
+            x, y, yaw = info["pose"]
+            assert 0.20 <= -x < 0.35 and abs(y) <= 0.10 and yaw == 0.0 and info["in_view"]
+            assert not info["success"]
+        _, info = env.reset(seed=0)  # the option does not stick
+        assert -info["pose"][0] >= 0.60
+        with pytest.raises(ValueError, match="close_start"):
+            env.reset(options={"close_start": 1})
+    finally:
+        env.close()
+
+
 def test_roi_width_sets_the_columns_the_input_covers():
     from sim.preprocess import centred_roi
 
