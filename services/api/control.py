@@ -18,6 +18,8 @@ from services.bus import rpc_call, rpc_one
 from services.protocol import RpcError
 from services.settings import Settings
 
+CREATE_TIMEOUT_S = 60.0  # tasks.create may build a learner from rendered views (see create_task)
+
 
 class ControlPlane:
     def __init__(self, settings: Settings, session: zenoh.Session) -> None:
@@ -79,7 +81,10 @@ class ControlPlane:
         agent = self._pick(request.pop("agent_id", None), self.agents(), "agent")
         sim_wanted = request.pop("sim_id", None)
         mode = request.pop("mode", None)
-        task = rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.create"), request, self.timeout)
+        # Creating a learner can take seconds (a docking task with w_init_views renders its views
+        # on the agent side): a short RPC timeout would report 503 for a task that is then created.
+        task = rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.create"), request,
+                       max(self.timeout, CREATE_TIMEOUT_S))
         task["agent_id"] = agent
         robot = request["robot_id"]
         if robot in self.robots():

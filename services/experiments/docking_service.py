@@ -44,22 +44,23 @@ def _count(client, task_id: str, trials: int, timeout: float) -> dict[str, Any]:
     return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes}
 
 
-def preset_params(preset: str | None) -> dict[str, Any]:
+def preset_params(preset: str | None, scenario: str) -> dict[str, Any]:
     """Task params for a named preset of `enact experiment docking` (its learner and world keys)."""
-    from services.experiments.docking import PRESETS
+    from services.experiments.docking import preset_settings
 
     if preset is None:
         return {}
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
+    settings = preset_settings(preset, scenario)
     task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
                  "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step",
                  "lr_final", "turn_step", "mirror")  # the decay's start and span follow from the trial counts (run_docking_service)
-    protocol_only = ("stop_when_perfect", "probe_trials")  # the in-process loop's, not the learner's
-    unknown = sorted(set(PRESETS[preset]) - set(task_keys) - set(protocol_only))
+    # The in-process loop's, not the learner's: the probe protocol, and the validation checks of
+    # --select-best (the services driver has none, so a preset run through it tests the final weights).
+    protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every")
+    unknown = sorted(set(settings) - set(task_keys) - set(protocol_only))
     if unknown:
         raise ValueError(f"preset {preset!r} has settings the task kind does not take: {unknown}")
-    return {key: value for key, value in PRESETS[preset].items() if key in task_keys}
+    return {key: value for key, value in settings.items() if key in task_keys}
 
 
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
@@ -78,7 +79,7 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
     stack = Stack(settings).start()
     try:
         with httpx.Client(base_url=stack.base_url, timeout=60) as client:
-            params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset)}
+            params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset, scenario)}
             for key, value in (("turn_step", turn_step), ("lr_final", lr_final), ("mirror", mirror)):
                 if value is not None:  # given on the command line: wins over the preset
                     params[key] = value
@@ -144,7 +145,7 @@ def register(groups) -> None:
         train = train_trials if train_trials is not None else (300 if scenario == "simple" else 2000)
         test = test_trials if test_trials is not None else (200 if scenario == "simple" else 725)
         try:
-            preset_params(preset)
+            preset_params(preset, scenario)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         if lr_final is not None and not 0.0 <= lr_final <= 1.0:

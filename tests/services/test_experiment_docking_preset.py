@@ -13,10 +13,12 @@ from tests.services.test_experiment_docking import make_app
 
 def test_preset_fills_settings_and_explicit_options_win():
     run = run_from_options("enact", scenario="complex", lr_w=0.5, seed=None)
-    for key, value in PRESETS["enact"].items():
+    for key, value in PRESETS["enact"]["complex"].items():
         if key != "lr_w":
             assert getattr(run, key) == value
     assert run.lr_w == 0.5 and run.preset == "enact" and run.seed == 0
+    simple = run_from_options("enact", scenario="simple")  # the simple scenario has its own settings
+    assert simple.w_init_views == 0 and simple.beta_a_train == 10.0 and simple.select_best == 100
     plain = run_from_options(None, scenario="complex")
     assert plain == DockingRun(scenario="complex")  # no preset: the thesis's settings
     with pytest.raises(ValueError, match="unknown preset"):
@@ -30,8 +32,8 @@ def test_cli_preset_run_records_preset_and_config(tmp_path):
     assert result.exit_code == 0, result.output + repr(result.exception)
     data = json.loads((tmp_path / "docking-simple.json").read_text())
     assert data["run"]["preset"] == "enact" and data["run"]["w_init_views"] == 6
-    assert data["config"]["normalize_input"] is PRESETS["enact"]["normalize_input"]
-    assert data["config"]["beta_a_train"] == PRESETS["enact"]["beta_a_train"]
+    assert data["config"]["normalize_input"] is PRESETS["enact"]["simple"]["normalize_input"]
+    assert data["config"]["beta_a_train"] == PRESETS["enact"]["simple"]["beta_a_train"]
     assert data["config"]["mirror_actions"] == [0, 1, 3, 2] and data["config"]["lr_final"] == 0.1
     refused = CliRunner().invoke(make_app(), ["experiment", "docking", "--preset", "nope", "--out", str(tmp_path)])
     assert refused.exit_code != 0 and "preset" in refused.output

@@ -155,3 +155,37 @@ def test_openapi_documents_every_route(client):
                  "/robots", "/healthz", "/metrics"):
         assert path in spec["paths"], path
     assert client.get("/docs").status_code == 200
+
+
+def test_a_task_whose_learner_takes_longer_than_the_rpc_timeout_is_still_created(tmp_path, monkeypatch):
+    """A docking task with w_init_views renders its views on the agent side; that may outlast
+    rpc_timeout_s, and the request must not fail with 503 for a task the agent then creates."""
+    import time
+
+    import httpx
+
+    from services.bus import free_tcp_port
+    from services.settings import Settings
+    from services.stack import Stack
+    from services.tasks import docking
+
+    real_make_learner = docking.make_learner
+
+    def slow_make_learner(params, seed):
+        time.sleep(0.6)  # longer than the 0.2 s RPC timeout below
+        return real_make_learner(params, seed)
+
+    import dataclasses
+
+    monkeypatch.setattr(docking, "KIND", dataclasses.replace(docking.KIND, make_learner=slow_make_learner))
+    settings = Settings(api_port=free_tcp_port(), checkpoint_dir=tmp_path / "checkpoints", rpc_timeout_s=0.2,
+                        zenoh_connect=[], zenoh_listen=[])
+    stack = Stack(settings).start()
+    try:
+        with httpx.Client(base_url=stack.base_url, timeout=30) as http:
+            response = http.post("/tasks", json={"kind": "docking", "robot_id": "slow-1", "params": {}})
+            assert response.status_code == 201, response.text
+            listed = http.get("/tasks").json()
+            assert [t["id"] for t in listed] == [response.json()["id"]]  # exactly one, not an orphan
+    finally:
+        stack.close(checkpoint=False)
