@@ -18,8 +18,11 @@ missions"): difficulty d = min(1, trial / (curriculum_fraction * train_trials)),
 Beyond the thesis, each an option and bundled as `--preset enact` (docs/results.md has the
 measurements): input normalisation, feature units started on k-means prototypes of rendered views
 (`--w-init-views`), a sharper training softmax, a near-greedy test softmax, SARSA(lambda) traces,
-rates that decay once the start region is full size (`--lr-final`) and testing the weights of the
-best of periodic validation checks (`--select-best`, docking_selection.py).
+rates that decay once the start region is full size (`--lr-final`), learning every transition
+mirrored left-right too (`--mirror`) and testing the weights of the best of periodic validation
+checks (`--select-best`, docking_selection.py); the preset's settings differ per scenario
+(PRESETS). Further options, not in the preset: training starts closer than the region
+(`--close-starts`) and world variants (`--landmark-depth`, `--rear-scale`, `--roi-width`).
 `enact experiment docking-bounds` (docking_bounds.py) measures what the world allows without vision.
 """
 
