@@ -98,6 +98,7 @@ class DockingRun:
     lr_final: float = 1.0  # < 1: both rates decay linearly to this fraction once the region is full size
     select_best: int = 0  # > 0: validation starts per check; the best check's weights are tested
     select_every: int = 100  # training trials between those checks
+    select_tolerance: float = 0.0  # > 0: the latest check within this many standard errors of the best wins
     mirror: bool = False  # also learn every transition mirrored left-right (DockingConfig.mirror_actions)
     close_starts: float = 0.0  # share of training trials started closer than the region (0.20-0.35 m)
     preset: str | None = None  # recorded only: run_from_options has already applied it
@@ -135,6 +136,8 @@ class DockingRun:
             raise ValueError(f"lr_final must lie in [0, 1], got {self.lr_final}")
         if self.select_best < 0 or self.select_every < 1:
             raise ValueError("select_best must be >= 0 and select_every >= 1")
+        if not self.select_tolerance >= 0:
+            raise ValueError(f"select_tolerance must be >= 0, got {self.select_tolerance}")
         if not 0.0 < self.curriculum_fraction <= 1.0:
             raise ValueError(f"curriculum_fraction must lie in (0, 1], got {self.curriculum_fraction}")
         self.out = Path(self.out)
@@ -264,7 +267,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
                                int(run.curriculum_fraction * run.train_trials))
     selector = None
     if run.select_best:
-        selector = BestPolicy(run.select_every, max(full_size_trial, run.select_every), run.train_trials)
+        selector = BestPolicy(run.select_every, max(full_size_trial, run.select_every), run.train_trials,
+                              run.select_tolerance)
     validation_trials = 0
     train_env.reset(seed=run.seed)  # seeds the training start poses; later resets continue
     close_rng = np.random.default_rng(CLOSE_START_SEED_BASE + run.seed)  # which trials start too close
@@ -294,7 +298,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         if selector is not None and selector.due(trial + 1):
             checked = evaluate(eval_env, agent, timer, run.select_best, VALIDATION_SEED_BASE, test_difficulty)
             validation_trials += len(checked)
-            selector.offer(trial + 1, sum(e["success"] for e in checked) / len(checked), agent.W, agent.Q)
+            selector.offer(trial + 1, sum(e["success"] for e in checked) / len(checked), agent.W, agent.Q,
+                           len(checked))
     trained = len(train_log)
     selected = selector.restore(agent) if selector is not None else None
 
@@ -325,6 +330,7 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         "close_start_trials": sum(e["close_start"] for e in train_log),
         "validation": selector.checks if selector is not None else [],
         "selected_trial": selected["trial"] if selected else None,
+        "best_check_trial": selector.best["trial"] if selector is not None and selector.best else None,
         "train_success_by_block": _blocks([e["success"] for e in train_log], 100 if curriculum else 10),
         "wall_seconds": wall,
         "env_seconds": timer.env,
@@ -345,6 +351,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
     geometry = eval_env.geometry(test_difficulty) if curriculum else eval_env.geometry()
     plot_trajectories(test[: run.n_trajectories], geometry, figures["trajectories"], run.tag)
     plot_learning(train_log, probes, run.probe_trials, figures["learning"], run.tag)
+    if selector is not None and selector.checks:
+        selector.save(run.out / f"{run.tag}-checks.npz")
     (run.out / f"{run.tag}.json").write_text(json.dumps(result, indent=2))
     train_env.close()
     eval_env.close()
@@ -423,6 +431,9 @@ def register(groups) -> None:
             None, help="beyond the thesis: validation starts per check; the best check's weights are tested (0: off)"
         ),
         select_every: int = typer.Option(None, help="training trials between --select-best checks (100)"),
+        select_tolerance: float = typer.Option(
+            None, help="--select-best: the latest check within this many standard errors of the best wins (0: the best)"
+        ),
         mirror: bool = typer.Option(
             None, "--mirror/--no-mirror", help="beyond the thesis: also learn every transition mirrored left-right"
         ),
@@ -442,7 +453,7 @@ def register(groups) -> None:
                 w_init_spread=w_init_spread, normalize_input=normalize_input,
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, lr_final=lr_final,
-                select_best=select_best, select_every=select_every, mirror=mirror,
+                select_best=select_best, select_every=select_every, select_tolerance=select_tolerance, mirror=mirror,
                 close_starts=close_starts, out=out,
             )
         except ValueError as exc:

@@ -56,7 +56,7 @@ def preset_params(preset: str | None, scenario: str) -> dict[str, Any]:
                  "lr_final", "turn_step", "mirror")  # the decay's start and span follow from the trial counts (run_docking_service)
     # The in-process loop's, not the learner's: the probe protocol, and the validation checks of
     # --select-best (the services driver has none, so a preset run through it tests the final weights).
-    protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every")
+    protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every", "select_tolerance")
     unknown = sorted(set(settings) - set(task_keys) - set(protocol_only))
     if unknown:
         raise ValueError(f"preset {preset!r} has settings the task kind does not take: {unknown}")
