@@ -216,12 +216,19 @@ class DockingEnv(gym.Env):
         close_start = options.pop("close_start", False)
         if not isinstance(close_start, bool):
             raise ValueError(f"close_start must be a boolean, got {close_start!r}")
+        # A training option beyond the thesis: start headings spread like the walk's yaw drift, so the
+        # poses where heading and lateral offset alias are met from the first step.
+        start_yaw_std = options.pop("start_yaw_std", 0.0)
+        if isinstance(start_yaw_std, bool) or not isinstance(start_yaw_std, (int, float)) or not (
+                math.isfinite(start_yaw_std) and 0.0 <= start_yaw_std <= 0.5):
+            raise ValueError(f"start_yaw_std must be a number in [0, 0.5] rad, got {start_yaw_std!r}")
         if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty' and 'close_start' are known")
+            raise ValueError(f"unknown reset options {sorted(options)}; "
+                             "only 'difficulty', 'close_start' and 'start_yaw_std' are known")
         if close_start:
             self._sample_close_pose(self.np_random)
         else:
-            self._sample_pose(self.np_random, START_NEAR, self.start_depth(), 0.0)
+            self._sample_pose(self.np_random, START_NEAR, self.start_depth(), float(start_yaw_std))
         self._steps = 0
         return self._observe(), self._info()
 

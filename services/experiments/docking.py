@@ -101,6 +101,7 @@ class DockingRun:
     select_tolerance: float = 0.0  # > 0: the latest check within this many standard errors of the best wins
     mirror: bool = False  # also learn every transition mirrored left-right (DockingConfig.mirror_actions)
     close_starts: float = 0.0  # share of training trials started closer than the region (0.20-0.35 m)
+    start_yaw_std: float = 0.0  # training starts' heading ~ N(0, this) rad; test starts keep yaw 0
     preset: str | None = None  # recorded only: run_from_options has already applied it
     n_trajectories: int = 40  # test trajectories drawn in the figure
     out: Path = field(default_factory=lambda: Path("results"))
@@ -124,6 +125,8 @@ class DockingRun:
             raise ValueError(f"landmark_depth must lie in [0.05, 0.75] m, got {self.landmark_depth}")
         if self.rear_scale is not None and not (0.5 <= self.rear_scale <= 2.5):
             raise ValueError(f"rear_scale must lie in [0.5, 2.5], got {self.rear_scale}")
+        if not 0.0 <= self.start_yaw_std <= 0.5:
+            raise ValueError(f"start_yaw_std must lie in [0, 0.5] rad, got {self.start_yaw_std}")
         if not 0.0 <= self.close_starts <= 1.0:
             raise ValueError(f"close_starts must lie in [0, 1], got {self.close_starts}")
         if self.roi_width is not None and not (0.2 <= self.roi_width <= 1.0):
@@ -160,11 +163,14 @@ class _Timer:
         self.steps = 0
 
 
-def run_episode(env, agent, timer: _Timer, *, seed=None, difficulty=None, close_start=False) -> dict[str, Any]:
+def run_episode(env, agent, timer: _Timer, *, seed=None, difficulty=None, close_start=False,
+                start_yaw_std=0.0) -> dict[str, Any]:
     """One trial, driven exactly like the agent service drives a learner."""
     options = {} if difficulty is None else {"difficulty": float(difficulty)}
     if close_start:
         options["close_start"] = True
+    if start_yaw_std:
+        options["start_yaw_std"] = float(start_yaw_std)
     options = options or None
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed, options=options)
@@ -279,7 +285,8 @@ def run_docking(run: DockingRun) -> dict[str, Any]:
         elif curriculum:
             difficulty = min(1.0, trial / (run.curriculum_fraction * run.train_trials))
         close_start = bool(run.close_starts) and close_rng.random() < run.close_starts
-        episode = run_episode(train_env, agent, timer, difficulty=difficulty, close_start=close_start)
+        episode = run_episode(train_env, agent, timer, difficulty=difficulty, close_start=close_start,
+                              start_yaw_std=run.start_yaw_std)
         if gate is not None:
             gate.record(episode["success"])
         rewards += int(episode["reward"] > 0)
@@ -440,6 +447,9 @@ def register(groups) -> None:
         close_starts: float = typer.Option(
             None, help="beyond the thesis: share of training trials started closer than the region (0: off)"
         ),
+        start_yaw_std: float = typer.Option(
+            None, help="beyond the thesis: training starts' heading ~ N(0, this) rad (test starts: 0)"
+        ),
         out: Path = typer.Option(Path("results"), help="output directory"),
     ) -> None:
         """Docking by vision (thesis Ch. 3): train, test on fresh trials, write JSON and figures."""
@@ -454,7 +464,7 @@ def register(groups) -> None:
                 w_init_views=w_init_views, curriculum=curriculum, gate_success=gate_success,
                 gate_window=gate_window, gate_step=gate_step, view_yaw_std=view_yaw_std, lr_final=lr_final,
                 select_best=select_best, select_every=select_every, select_tolerance=select_tolerance, mirror=mirror,
-                close_starts=close_starts, out=out,
+                close_starts=close_starts, start_yaw_std=start_yaw_std, out=out,
             )
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc

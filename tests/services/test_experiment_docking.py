@@ -64,3 +64,26 @@ def test_world_and_training_options_reach_the_run(tmp_path):
     for bad in (["--close-starts", "1.5"], ["--roi-width", "0.1"], ["--landmark-depth", "2"]):
         refused = CliRunner().invoke(make_app(), ["experiment", "docking", *bad, "--out", str(tmp_path / "bad")])
         assert refused.exit_code != 0
+
+
+def test_start_yaw_std_reaches_the_training_starts_only(tmp_path, monkeypatch):
+    from sim.docking import DockingEnv
+
+    seen: list[dict] = []
+    reset = DockingEnv.reset
+
+    def recording_reset(self, *, seed=None, options=None):
+        seen.append(dict(options or {}))
+        return reset(self, seed=seed, options=options)
+
+    monkeypatch.setattr(DockingEnv, "reset", recording_reset)
+    args = ["experiment", "docking", "--scenario", "simple", "--train-trials", "3", "--test-trials", "2",
+            "--no-stop-when-perfect", "--start-yaw-std", "0.2", "--out", str(tmp_path)]
+    result = CliRunner().invoke(make_app(), args)
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    assert json.loads((tmp_path / "docking-simple.json").read_text())["run"]["start_yaw_std"] == 0.2
+    with_yaw = [o for o in seen if "start_yaw_std" in o]
+    assert len(with_yaw) == 3 and all(o["start_yaw_std"] == 0.2 for o in with_yaw)  # the 3 training trials
+    refused = CliRunner().invoke(make_app(), ["experiment", "docking", "--start-yaw-std", "0.9",
+                                              "--out", str(tmp_path / "bad")])
+    assert refused.exit_code != 0

@@ -150,6 +150,25 @@ def test_close_starts_put_the_robot_between_the_stand_and_the_region():
         env.close()
 
 
+def test_start_yaw_std_spreads_the_start_heading_with_the_landmark_still_in_view():
+    env = DockingEnv(scenario="simple")
+    try:
+        yaws = []
+        for k in range(40):
+            _, info = env.reset(seed=k, options={"start_yaw_std": 0.1})
+            x, y, yaw = info["pose"]
+            assert 0.60 <= -x <= 0.90 and info["in_view"]
+            yaws.append(yaw)
+        assert 0.05 < np.std(yaws) < 0.15 and min(yaws) < 0 < max(yaws)
+        _, info = env.reset(seed=0)  # the option does not stick
+        assert info["pose"][2] == 0.0
+        for bad in (-0.1, 0.6, float("nan"), "0.1", True):
+            with pytest.raises(ValueError, match="start_yaw_std"):
+                env.reset(options={"start_yaw_std": bad})
+    finally:
+        env.close()
+
+
 def test_roi_width_sets_the_columns_the_input_covers():
     from sim.preprocess import centred_roi
 
