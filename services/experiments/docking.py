@@ -47,9 +47,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "enact": {
         "complex": dict(normalize_input=True, beta_a_train=30.0, beta_a_test=1000.0, lr_w=0.3, w_init_spread=0.1,
                         w_init_views=500, mirror=True, lr_final=0.1),
-        # 4 units started near-uniform learn the near starts better than 4 view prototypes do
+        # 4 units started near-uniform learn the near starts better than 4 view prototypes do; 600
+        # trials and 200-start checks: 99.6 % over 16 seeds against 98.9 % with 300 and 100
         "simple": dict(normalize_input=True, beta_a_train=10.0, beta_a_test=1000.0, w_init_spread=0.1,
-                       stop_when_perfect=False, mirror=True, lr_final=0.1, select_best=100, select_every=25),
+                       stop_when_perfect=False, mirror=True, lr_final=0.1, train_trials=600, select_best=200,
+                       select_every=50),
     },
 }
 

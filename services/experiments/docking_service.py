@@ -56,11 +56,20 @@ def preset_params(preset: str | None, scenario: str) -> dict[str, Any]:
                  "lr_final", "turn_step", "mirror")  # the decay's start and span follow from the trial counts (run_docking_service)
     # The in-process loop's, not the learner's: the probe protocol, and the validation checks of
     # --select-best (the services driver has none, so a preset run through it tests the final weights).
-    protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every", "select_tolerance")
+    protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every", "select_tolerance",
+                     "train_trials")  # the driver's own trial count (preset_train_trials)
     unknown = sorted(set(settings) - set(task_keys) - set(protocol_only))
     if unknown:
         raise ValueError(f"preset {preset!r} has settings the task kind does not take: {unknown}")
     return {key: value for key, value in settings.items() if key in task_keys}
+
+
+def preset_train_trials(preset: str | None, scenario: str) -> int:
+    """Training trials of a services run: the preset's, else the thesis's (simple 300, complex 2000)."""
+    from services.experiments.docking import preset_settings
+
+    default = 300 if scenario == "simple" else 2000
+    return int(preset_settings(preset, scenario).get("train_trials", default)) if preset else default
 
 
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
@@ -129,7 +138,7 @@ def register(groups) -> None:
     @groups.experiment.command("docking-service")
     def docking_service(
         scenario: str = typer.Option("simple", help="simple or complex"),
-        train_trials: int = typer.Option(None, help="default: simple 300, complex 2000"),
+        train_trials: int = typer.Option(None, help="default: the preset's, else simple 300, complex 2000"),
         test_trials: int = typer.Option(None, help="default: simple 200, complex 725"),
         turn_actions: bool = typer.Option(False, help="add turn-left / turn-right"),
         seed: int = typer.Option(0),
@@ -142,10 +151,10 @@ def register(groups) -> None:
         """Docking through the services (HTTP + Zenoh), with a checkpoint-restore check."""
         if scenario not in ("simple", "complex"):
             raise typer.BadParameter("scenario must be simple or complex")
-        train = train_trials if train_trials is not None else (300 if scenario == "simple" else 2000)
         test = test_trials if test_trials is not None else (200 if scenario == "simple" else 725)
         try:
             preset_params(preset, scenario)
+            train = train_trials if train_trials is not None else preset_train_trials(preset, scenario)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         if lr_final is not None and not 0.0 <= lr_final <= 1.0:

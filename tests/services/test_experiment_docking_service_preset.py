@@ -5,13 +5,14 @@ from __future__ import annotations
 import pytest
 
 from services.experiments.docking import PRESETS, preset_settings
-from services.experiments.docking_service import preset_params
+from services.experiments.docking_service import preset_params, preset_train_trials
 from services.tasks.docking import check_params
 
 
 def test_every_preset_maps_onto_valid_docking_task_params():
     assert preset_params(None, "simple") == {}
-    in_process_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every")
+    in_process_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every", "select_tolerance",
+                       "train_trials")
     for name in PRESETS:
         for scenario in ("simple", "complex"):
             params = preset_params(name, scenario)
@@ -22,3 +23,12 @@ def test_every_preset_maps_onto_valid_docking_task_params():
         preset_params("fastest", "simple")
     with pytest.raises(ValueError, match="scenario"):
         preset_settings("enact", "medium")
+
+
+def test_a_services_run_trains_as_many_trials_as_the_preset_says():
+    assert preset_train_trials(None, "simple") == 300 and preset_train_trials(None, "complex") == 2000
+    for scenario in ("simple", "complex"):
+        expected = preset_settings("enact", scenario).get("train_trials", 300 if scenario == "simple" else 2000)
+        assert preset_train_trials("enact", scenario) == expected
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset_train_trials("fastest", "simple")
