@@ -41,12 +41,17 @@ TEST_SEED_BASE = 2_000_000
 VIEW_SEED_BASE = 3_000_000  # poses of the views that --w-init-views renders
 VALIDATION_SEED_BASE = 4_000_000  # --select-best checks (never the test starts)
 CLOSE_START_SEED_BASE = 5_000_000  # --close-starts: which training trials start too close
-# Named settings beyond the thesis (`--preset NAME`), per scenario; options given on the command
-# line win. DockingConfig / DockingRun defaults stay the thesis's values. Measured in docs/results.md.
+# Named settings beyond the thesis (`--preset NAME`), per scenario ("complex-turns": with
+# --turn-actions); options given on the command line win. DockingConfig / DockingRun defaults stay
+# the thesis's values. Measured in docs/results.md.
+_ENACT_COMPLEX = dict(normalize_input=True, beta_a_train=30.0, beta_a_test=1000.0, lr_w=0.3, w_init_spread=0.1,
+                      w_init_views=500, mirror=True, lr_final=0.1)
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "enact": {
-        "complex": dict(normalize_input=True, beta_a_train=30.0, beta_a_test=1000.0, lr_w=0.3, w_init_spread=0.1,
-                        w_init_views=500, mirror=True, lr_final=0.1),
+        "complex": dict(_ENACT_COMPLEX),
+        # finer turns, close starts, validation checks (six actions flip late without them), 3000 trials
+        "complex-turns": dict(_ENACT_COMPLEX, turn_step=0.03, close_starts=0.1, select_best=100, select_every=100,
+                              train_trials=3000),
         # 4 units started near-uniform learn the near starts better than 4 view prototypes do; 600
         # trials and 200-start checks: 99.6 % over 16 seeds against 98.9 % with 300 and 100
         "simple": dict(normalize_input=True, beta_a_train=10.0, beta_a_test=1000.0, w_init_spread=0.1,
@@ -56,13 +61,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
-def preset_settings(preset: str, scenario: str) -> dict[str, Any]:
-    """The settings a preset gives a scenario (ValueError for an unknown preset or scenario)."""
+def preset_settings(preset: str, scenario: str, turn_actions: bool = False) -> dict[str, Any]:
+    """The settings a preset gives a scenario, its "-turns" entry with turn actions where it has one
+    (ValueError for an unknown preset or scenario)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets: {sorted(PRESETS)}")
     if scenario not in PRESETS[preset]:
         raise ValueError(f"preset {preset!r} has no settings for scenario {scenario!r}")
-    return dict(PRESETS[preset][scenario])
+    key = f"{scenario}-turns" if turn_actions and f"{scenario}-turns" in PRESETS[preset] else scenario
+    return dict(PRESETS[preset][key])
 
 
 @dataclass
@@ -375,7 +382,8 @@ def _blocks(values: list[bool], size: int) -> list[float]:
 def run_from_options(preset: str | None, **options) -> DockingRun:
     """DockingRun from CLI options: the preset's values first, then every option given (not None)."""
     scenario = options.get("scenario") or "simple"
-    settings = {**preset_settings(preset, scenario), "preset": preset} if preset else {}
+    turn_actions = bool(options.get("turn_actions"))
+    settings = {**preset_settings(preset, scenario, turn_actions), "preset": preset} if preset else {}
     settings.update({key: value for key, value in options.items() if value is not None})
     return DockingRun(**settings)
 

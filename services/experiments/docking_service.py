@@ -44,19 +44,21 @@ def _count(client, task_id: str, trials: int, timeout: float) -> dict[str, Any]:
     return {"episodes": episodes, "successes": successes, "success_rate": successes / episodes}
 
 
-def preset_params(preset: str | None, scenario: str) -> dict[str, Any]:
+def preset_params(preset: str | None, scenario: str, turn_actions: bool = False) -> dict[str, Any]:
     """Task params for a named preset of `enact experiment docking` (its learner and world keys)."""
     from services.experiments.docking import preset_settings
 
     if preset is None:
         return {}
-    settings = preset_settings(preset, scenario)
+    settings = preset_settings(preset, scenario, turn_actions)
     task_keys = ("lr_q", "lr_w", "beta_a_train", "beta_a_test", "w_init_spread", "normalize_input",
                  "trace_lambda", "w_init_views", "curriculum", "gate_success", "gate_window", "gate_step",
                  "lr_final", "turn_step", "mirror")  # the decay's start and span follow from the trial counts (run_docking_service)
     # The in-process loop's, not the learner's: the probe protocol, and the validation checks of
     # --select-best (the services driver has none, so a preset run through it tests the final weights).
+    # And the in-process training starts: the services' world has no close starts.
     protocol_only = ("stop_when_perfect", "probe_trials", "select_best", "select_every", "select_tolerance",
+                     "close_starts", "start_yaw_std",
                      "train_trials")  # the driver's own trial count (preset_train_trials)
     unknown = sorted(set(settings) - set(task_keys) - set(protocol_only))
     if unknown:
@@ -64,12 +66,12 @@ def preset_params(preset: str | None, scenario: str) -> dict[str, Any]:
     return {key: value for key, value in settings.items() if key in task_keys}
 
 
-def preset_train_trials(preset: str | None, scenario: str) -> int:
+def preset_train_trials(preset: str | None, scenario: str, turn_actions: bool = False) -> int:
     """Training trials of a services run: the preset's, else the thesis's (simple 300, complex 2000)."""
     from services.experiments.docking import preset_settings
 
     default = 300 if scenario == "simple" else 2000
-    return int(preset_settings(preset, scenario).get("train_trials", default)) if preset else default
+    return int(preset_settings(preset, scenario, turn_actions).get("train_trials", default)) if preset else default
 
 
 def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed: int, out: Path,
@@ -88,7 +90,7 @@ def run_docking_service(scenario: str, train_trials: int, test_trials: int, seed
     stack = Stack(settings).start()
     try:
         with httpx.Client(base_url=stack.base_url, timeout=60) as client:
-            params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset, scenario)}
+            params = {"scenario": scenario, "turn_actions": turn_actions, **preset_params(preset, scenario, turn_actions)}
             for key, value in (("turn_step", turn_step), ("lr_final", lr_final), ("mirror", mirror)):
                 if value is not None:  # given on the command line: wins over the preset
                     params[key] = value
@@ -153,8 +155,8 @@ def register(groups) -> None:
             raise typer.BadParameter("scenario must be simple or complex")
         test = test_trials if test_trials is not None else (200 if scenario == "simple" else 725)
         try:
-            preset_params(preset, scenario)
-            train = train_trials if train_trials is not None else preset_train_trials(preset, scenario)
+            preset_params(preset, scenario, turn_actions)
+            train = train_trials if train_trials is not None else preset_train_trials(preset, scenario, turn_actions)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
         if lr_final is not None and not 0.0 <= lr_final <= 1.0:
