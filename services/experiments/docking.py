@@ -20,9 +20,11 @@ measurements): input normalisation, feature units started on k-means prototypes 
 (`--w-init-views`), a sharper training softmax, a near-greedy test softmax, SARSA(lambda) traces,
 rates that decay once the start region is full size (`--lr-final`), learning every transition
 mirrored left-right too (`--mirror`) and testing the weights of the best of periodic validation
-checks (`--select-best`, docking_selection.py); the preset's settings differ per scenario
-(PRESETS). Further options, not in the preset: training starts closer than the region
-(`--close-starts`) and world variants (`--landmark-depth`, `--rear-scale`, `--roi-width`).
+checks (`--select-best`, docking_selection.py); the preset's settings differ per scenario and,
+for complex, with `--turn-actions` (PRESETS; the turn-action entry adds training starts closer
+than the region, `--close-starts`). Further options, in no preset: start headings spread in
+training (`--start-yaw-std`), the one-standard-error choice of check (`--select-tolerance`) and
+world variants (`--landmark-depth`, `--rear-scale`, `--roi-width`).
 `enact experiment docking-bounds` (docking_bounds.py) measures what the world allows without vision.
 """
 
