@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import typer
 
-MODULES = ("docking", "docking_service", "reaching", "rnnpb", "categorize")
+MODULES = ("docking_cli", "docking_service", "reaching", "rnnpb", "categorize")
 
 
 @dataclass

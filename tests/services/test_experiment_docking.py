@@ -8,7 +8,8 @@ import typer
 from typer.testing import CliRunner
 
 from services.experiments import CommandGroups
-from services.experiments.docking import DockingRun, register
+from services.experiments.docking import DockingRun
+from services.experiments.docking_cli import register
 
 
 def make_app() -> typer.Typer:

@@ -7,7 +7,8 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from services.experiments.docking import PRESETS, DockingRun, run_from_options
+from services.experiments.docking import PRESETS, DockingRun
+from services.experiments.docking_cli import run_from_options
 from tests.services.test_experiment_docking import make_app
 
 
