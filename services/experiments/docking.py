@@ -52,10 +52,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # finer turns, close starts, validation checks (six actions flip late without them), 3000 trials
         "complex-turns": dict(_ENACT_COMPLEX, turn_step=0.03, close_starts=0.1, select_best=100, select_every=100,
                               train_trials=3000),
-        # 4 units started near-uniform learn the near starts better than 4 view prototypes do; 1000
-        # trials and 200-start checks: 99.8 % over 16 seeds (13 at 100 %), 98.9 % with 300 and 100
+        # 4 units started near-uniform learn the near starts better than 4 view prototypes do; 2000
+        # trials and 200-start checks: 100 % on every seed of 16 (98.9 % mean with 300 and 100)
         "simple": dict(normalize_input=True, beta_a_train=10.0, beta_a_test=1000.0, w_init_spread=0.1,
-                       stop_when_perfect=False, mirror=True, lr_final=0.1, train_trials=1000, select_best=200,
+                       stop_when_perfect=False, mirror=True, lr_final=0.1, train_trials=2000, select_best=200,
                        select_every=50),
     },
 }

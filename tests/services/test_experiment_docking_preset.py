@@ -20,7 +20,7 @@ def test_preset_fills_settings_and_explicit_options_win():
     assert run.lr_w == 0.5 and run.preset == "enact" and run.seed == 0
     simple = run_from_options("enact", scenario="simple")  # the simple scenario has its own settings
     assert simple.w_init_views == 0 and simple.beta_a_train == 10.0 and simple.select_best == 200
-    assert simple.train_trials == 1000 and run_from_options("enact", scenario="simple", train_trials=5).train_trials == 5
+    assert simple.train_trials == 2000 and run_from_options("enact", scenario="simple", train_trials=5).train_trials == 5
     turns = run_from_options("enact", scenario="complex", turn_actions=True)  # its own entry
     assert (turns.turn_actions, turns.turn_step, turns.close_starts, turns.select_best) == (True, 0.03, 0.1, 100)
     assert turns.train_trials == PRESETS["enact"]["complex-turns"]["train_trials"] and turns.mirror
