@@ -36,12 +36,18 @@ def frame(header: dict, body: bytes = b"") -> bytes:
     return json.dumps(header).encode() + (b"\n" + body if body else b"")
 
 
+# Zenoh's default for put is to drop under congestion: behind the 5 MiB message the transport
+# could drop the next ones, and the test would read that as the agent losing them.
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
 def good_step(session, episode, step, kind="episode_start", reward=0.0, done=False):
     event = wire.Event(ROBOT, kind, episode, step, reward, done, False, {"success": done})
-    session.put(wire.events_key(ROBOT), wire.encode_event(event, seq=1))
+    session.put(wire.events_key(ROBOT), wire.encode_event(event, seq=1), congestion_control=BLOCK)
     frame_ = np.full((120, 160, 3), 40, np.uint8)
     session.put(wire.sensor_key(ROBOT, "camera"),
-                wire.encode_sensor(ROBOT, "camera", frame_, seq=1, episode=episode, step=step))
+                wire.encode_sensor(ROBOT, "camera", frame_, seq=1, episode=episode, step=step),
+                congestion_control=BLOCK)
 
 
 def camera(**overrides):
@@ -76,7 +82,7 @@ def test_every_bad_message_is_dropped_counted_and_harmless(stack, client, robot)
     assert (first.episode, first.step) == (0, 0) and 0 <= first.body["action"] < 4
 
     for reason, (key, payload) in BAD_MESSAGES.items():
-        session.put(key, payload)
+        session.put(key, payload, congestion_control=BLOCK)
     # the last message is good again: the agent is alive and answers it
     good_step(session, 0, 1, kind="step")
     answer = wire.decode_motor(motor.get(timeout=10), robot=ROBOT, max_bytes=1 << 20)
