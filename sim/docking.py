@@ -8,17 +8,20 @@ at yaw 0 faces +x, i.e. the landmark. The robot's pose is its torso (x, y) and h
   front one's size (default 1). Seen from the docking line (y = 0) their tips point at
   each other; from the side the rear triangle shifts against the front one (perspective), and
   both shrink with distance.
-* Docking region: 8 cm across (|y| <= 0.04) and 20 cm deep (0.35 m <= -x <= 0.55 m).
+* Docking region: 8 cm across (|y| <= 0.04) and 20 cm deep (0.35 m <= -x <= 0.55 m); `dock_width`
+  and `dock_depth` change it around the same centre (0.45 m).
 * Start region: trapezoid with distance -x in [0.60, 0.60 + depth] and half-width
   0.10 + 0.15 (distance - 0.60). depth = 0.30 m ("simple", near the target) or
-  0.30 + 1.20 d for "complex" with difficulty d in [0, 1] (up to 1.5 m deep at d = 1).
-* Actions: forward, backward (0.12 m), left, right sidesteps (0.05 m); with turn_actions also turn
+  0.30 + 1.20 d for "complex" with difficulty d in [0, 1] (up to 1.5 m deep at d = 1, the far
+  edge at `start_far` = 2.1 m; another `start_far` scales the 1.20 m).
+* Actions: forward, backward (0.12 m, `forward_step`), left, right sidesteps (0.05 m, `side_step`); with turn_actions also turn
   left / right (0.15 rad). A step displaces the whole robot, in its own frame, plus Gaussian noise
   (translation per axis, rotation). From the farthest start 13 forward + 6 sidesteps reach the
   region (19 <= 25 steps). The world is left-right symmetric; MIRROR_ACTIONS maps each action to
   its mirror image.
 * Observation: the top camera's RGB frame (H x W x 3 uint8), what a robot sends. The network's
-  32 x 10 input is made from it on the agent side (sim/preprocess.py, Sec. 3.2).
+  32 x 10 input is made from it on the agent side (sim/preprocess.py, Sec. 3.2), with the grey level
+  of `input_grey`.
 * Starts (`reset(options=...)`): `start` "region" (the start trapezoid at the current difficulty,
   the thesis's), "close" (0.20-0.35 m, closer than the docking region: where an overshoot ends) or
   "view" (anywhere from 0.20 m to the far edge of the full region, uniform in distance, with the
@@ -36,19 +39,23 @@ import pybullet as p
 
 from sim.nao import Nao
 from sim.nao_model import CAMERA_VFOV_DEG
-from sim.docking_config import ACTION_NAMES, BACKWARD, FORWARD, LEFT, RIGHT, TURN_LEFT, TURN_RIGHT, DockingWorldConfig
+from sim.docking_config import (ACTION_NAMES, BACKWARD, DOCK_DEPTH, DOCK_WIDTH, FORWARD, FORWARD_STEP, LEFT, RIGHT,
+                                SIDE_STEP, START_FAR, TURN_LEFT, TURN_RIGHT, DockingWorldConfig)
 from sim.preprocess import centred_roi, docking_input, roi_box
 from sim.world import room, static_box, static_cylinder, static_prism
 
 START_KINDS = ("region", "close", "view")
-FORWARD_STEP_M = 0.12
-SIDE_STEP_M = 0.05
+FORWARD_STEP_M = FORWARD_STEP  # the defaults; `forward_step` and `side_step` change them per world
+SIDE_STEP_M = SIDE_STEP
 
-DOCK_HALF_WIDTH = 0.04
-DOCK_NEAR, DOCK_FAR = 0.35, 0.55
+# The default docking region (`dock_width`, `dock_depth` change it around the same centre).
+DOCK_CENTRE = 0.45
+DOCK_HALF_WIDTH = DOCK_WIDTH / 2
+DOCK_NEAR, DOCK_FAR = DOCK_CENTRE - DOCK_DEPTH / 2, DOCK_CENTRE + DOCK_DEPTH / 2
 START_NEAR = 0.60
 START_HALF_WIDTH_NEAR, START_WIDENING = 0.10, 0.15
-SIMPLE_DEPTH, COMPLEX_EXTRA_DEPTH = 0.30, 1.20
+SIMPLE_DEPTH = 0.30
+COMPLEX_EXTRA_DEPTH = START_FAR - START_NEAR - SIMPLE_DEPTH  # 1.2 (`start_far` changes it per world)
 
 RED = (0.9, 0.04, 0.04, 1.0)
 TRIANGLE_WIDTH, TRIANGLE_HEIGHT, TRIANGLE_THICKNESS = 0.09, 0.07, 0.02
@@ -74,6 +81,13 @@ class DockingEnv(gym.Env):
         self.roi = centred_roi(config.roi_width)  # the camera columns the 32 x 10 input covers
         self.width, self.height = config.width, config.height
         self.step_noise = (config.step_noise_translation, config.step_noise_rotation)
+        self.forward_step, self.side_step = config.forward_step, config.side_step
+        # World variants (docs/notes/2026-12-18-docking-world-vs-thesis.md); the defaults give the
+        # module constants exactly.
+        self.complex_extra_depth = config.start_far - START_NEAR - SIMPLE_DEPTH
+        self.dock_half_width = config.dock_width / 2
+        self.dock_near, self.dock_far = DOCK_CENTRE - config.dock_depth / 2, DOCK_CENTRE + config.dock_depth / 2
+        self.input_grey = config.input_grey
         self.max_steps = config.max_steps
         self.render_mode = render_mode
         if config.scenario == "simple" and difficulty is not None:
@@ -85,7 +99,7 @@ class DockingEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
         self.landmark_position = (0.0, 0.0)
         # Fails with a clear message, before any client exists, if the resolution is too small.
-        docking_input(np.zeros((self.height, self.width, 3), np.uint8), self.roi)
+        docking_input(np.zeros((self.height, self.width, 3), np.uint8), self.roi, self.input_grey)
         self.client = p.connect(p.DIRECT)
         self._build_world()
         self.robot = Nao(self.client, position=(-START_NEAR, 0.0))
@@ -145,7 +159,7 @@ class DockingEnv(gym.Env):
         if self.scenario == "simple":
             return SIMPLE_DEPTH
         d = self.difficulty if difficulty is None else self._check_difficulty(difficulty)
-        return SIMPLE_DEPTH + COMPLEX_EXTRA_DEPTH * d
+        return SIMPLE_DEPTH + self.complex_extra_depth * d
 
     @staticmethod
     def _start_half_width(distance: float) -> float:
@@ -155,16 +169,15 @@ class DockingEnv(gym.Env):
         """Regions as (x, y) corner lists, for plots: docking region, start trapezoid, landmark."""
         far = START_NEAR + self.start_depth(difficulty)
         near_w, far_w = self._start_half_width(START_NEAR), self._start_half_width(far)
+        near, far_dock, half = self.dock_near, self.dock_far, self.dock_half_width
         return {
-            "docking_region": [(-DOCK_FAR, -DOCK_HALF_WIDTH), (-DOCK_NEAR, -DOCK_HALF_WIDTH),
-                               (-DOCK_NEAR, DOCK_HALF_WIDTH), (-DOCK_FAR, DOCK_HALF_WIDTH)],
+            "docking_region": [(-far_dock, -half), (-near, -half), (-near, half), (-far_dock, half)],
             "start_region": [(-far, -far_w), (-START_NEAR, -near_w), (-START_NEAR, near_w), (-far, far_w)],
             "landmark": [(0.0, 0.0), (self.landmark_depth, 0.0)],
         }
 
-    @staticmethod
-    def in_docking_region(x: float, y: float) -> bool:
-        return abs(y) <= DOCK_HALF_WIDTH and DOCK_NEAR <= -x <= DOCK_FAR
+    def in_docking_region(self, x: float, y: float) -> bool:
+        return abs(y) <= self.dock_half_width and self.dock_near <= -x <= self.dock_far
 
     def landmark_points(self) -> np.ndarray:
         """World corners (6, 3) of the two triangles' faces towards the robot."""
@@ -218,7 +231,7 @@ class DockingEnv(gym.Env):
             self._sample_close_pose(self.np_random)
         elif start == "view":  # the nearest walkable distance to the far edge of the full region
             near = -WALK_X[1]
-            full_depth = SIMPLE_DEPTH if self.scenario == "simple" else SIMPLE_DEPTH + COMPLEX_EXTRA_DEPTH
+            full_depth = SIMPLE_DEPTH if self.scenario == "simple" else SIMPLE_DEPTH + self.complex_extra_depth
             self._sample_pose(self.np_random, near, START_NEAR - near + full_depth, float(yaw_std),
                               whole=False, by_area=False)
         else:
@@ -245,12 +258,12 @@ class DockingEnv(gym.Env):
         raise RuntimeError("no pose with the landmark in view")  # a bad edit of the geometry
 
     def _sample_close_pose(self, rng: np.random.Generator) -> None:
-        """A start closer than the docking region (distance 0.20..0.35 m, |y| <= 0.10 m, yaw 0),
+        """A start closer than the docking region (distance 0.20 m to its near edge, 0.35 m by default, |y| <= 0.10 m, yaw 0),
         where the robot ends up after walking past the region off the line: only a backward step
         gets it back. Not a thesis start (`reset(options={"start": "close"})`)."""
         near = -WALK_X[1]
         for _ in range(1000):
-            distance = near + (DOCK_NEAR - near) * rng.random()
+            distance = near + (self.dock_near - near) * rng.random()
             self._set_pose(-distance, START_HALF_WIDTH_NEAR * (2.0 * rng.random() - 1.0), 0.0)
             if self.landmark_in_roi(whole=False):
                 return
@@ -262,8 +275,8 @@ class DockingEnv(gym.Env):
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an int in [0, {self.action_space.n}), got {action!r}")
         action = int(action)
-        forward = {FORWARD: FORWARD_STEP_M, BACKWARD: -FORWARD_STEP_M}.get(action, 0.0)
-        left = {LEFT: SIDE_STEP_M, RIGHT: -SIDE_STEP_M}.get(action, 0.0)
+        forward = {FORWARD: self.forward_step, BACKWARD: -self.forward_step}.get(action, 0.0)
+        left = {LEFT: self.side_step, RIGHT: -self.side_step}.get(action, 0.0)
         turn = {TURN_LEFT: self.turn_step, TURN_RIGHT: -self.turn_step}.get(action, 0.0)
         translation_std, rotation_std = self.step_noise
         forward += translation_std * self.np_random.standard_normal()

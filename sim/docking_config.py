@@ -14,6 +14,10 @@ MIRROR_ACTIONS = (FORWARD, BACKWARD, RIGHT, LEFT, TURN_RIGHT, TURN_LEFT)  # the 
 TURN_STEP_RAD = 0.15
 DEFAULT_STEP_NOISE = (0.01, 0.02)  # (translation std m per axis, rotation std rad) per step
 LANDMARK_DEPTH = 0.25  # default distance of the rear sign behind the front one (m)
+# World variants (docs/notes/2026-12-18-docking-world-vs-thesis.md): the defaults are today's world.
+START_FAR = 2.1  # m from the landmark to the far edge of the full complex start region (0.6 m + 1.5 m deep)
+DOCK_WIDTH, DOCK_DEPTH = 0.08, 0.20  # docking region (m) across and along the approach (Fig. 3.6: "8 x 20 cm")
+FORWARD_STEP, SIDE_STEP = 0.12, 0.05  # m per forward / backward step and per sidestep
 
 
 class DockingWorldConfig(BaseModel):
@@ -35,5 +39,21 @@ class DockingWorldConfig(BaseModel):
     rear_scale: float = Field(1.0, ge=0.5, le=2.5, description="the rear sign's size over the front one's")
     roi_width: float = Field(1.0, ge=0.2, le=1.0, description="central share of the camera columns the 32 x 10 "
                              "input covers (1: the whole width, Fig. 3.2 B); starts keep the landmark in it")
+    start_far: float = Field(START_FAR, gt=0.9, le=2.7, description="complex scenario: m from the landmark to "
+                             "the full start region's far edge. 2.1 reads Sec. 3.2's 'to finally span a distance "
+                             "of up to 1.5 m' as the region's depth (0.6-2.1 m); 1.5 as the far edge's distance")
+    dock_width: float = Field(DOCK_WIDTH, gt=0, le=0.5, description="m across the approach of the docking region "
+                              "(Fig. 3.6: '8 x 20 cm', read as 8 across, 0.08, or 20 across, 0.2)")
+    dock_depth: float = Field(DOCK_DEPTH, gt=0, le=0.3, description="m along the approach of the docking region, "
+                              "centred 0.45 m in front of the landmark")
+    forward_step: float = Field(FORWARD_STEP, gt=0, le=0.3, description="m per forward or backward step (the "
+                                "thesis gives none)")
+    side_step: float = Field(SIDE_STEP, gt=0, le=0.2, description="m per left or right sidestep (the thesis "
+                             "gives none)")
+    input_grey: Literal["mask", "luminance"] = Field("mask", description="grey level of the 32 x 10 input: 'mask', "
+                                                     "the share of red pixels in each cell (1 where all red); "
+                                                     "'luminance', Sec. 3.2's order read literally: the colour-"
+                                                     "thresholded RGB frame (other pixels black) downsized, then "
+                                                     "converted to grey (ITU-R 601 luma; lit landmark red ~0.25)")
     width: int = Field(160, ge=32, le=1280, description="camera frame width (pixels)")
     height: int = Field(120, ge=24, le=960, description="camera frame height (pixels)")

@@ -9,7 +9,10 @@ Here, per frame of any resolution:
 2. colour threshold in HSV: saturated, bright red only (hue within +-12 deg of red, saturation
    >= 0.65, value >= 0.55). Reddish furniture (terracotta, salmon, maroon) fails one of the three;
 3. downsize the binary mask to 32 x 10 with area averaging, so a cell's grey level is the share of
-   red pixels it covers (this is the grayscale image of Fig. 3.2 C);
+   red pixels it covers (this is the grayscale image of Fig. 3.2 C). With grey="luminance" (a world
+   variant, the thesis's order read literally) the thresholded RGB crop (other pixels black) is
+   downsized instead and then converted to grey (ITU-R 601 luma), so a cell of lit landmark red
+   (190, 8, 8) is ~0.25 and a shaded face darker;
 4. flatten row by row to a float32 320-vector in [0, 1] (reshape(10, 32) gives the image back).
 """
 
@@ -78,11 +81,25 @@ def red_mask(rgb: np.ndarray) -> np.ndarray:
     return cv2.bitwise_or(low, high)
 
 
-def docking_input(frame: np.ndarray, roi: Roi = ROI) -> np.ndarray:
-    """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1]."""
+GREY_MODES = ("mask", "luminance")
+LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601, as cv2.COLOR_RGB2GRAY
+
+
+def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask") -> np.ndarray:
+    """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1].
+
+    grey "mask": a cell's share of red pixels; "luminance": the luma of the thresholded colour crop,
+    downsized (see the module docstring)."""
     _check_frame(frame, roi)
+    if grey not in GREY_MODES:
+        raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
     top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
-    mask = red_mask(frame[top:bottom, left:right])
+    crop = frame[top:bottom, left:right]
+    mask = red_mask(crop)
+    if grey == "luminance":
+        kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)  # colour-thresholded
+        small = cv2.resize(kept, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)  # downsized
+        return ((small @ LUMA) / np.float32(255.0)).astype(np.float32).reshape(INPUT_SIZE)  # grey
     small = cv2.resize(mask, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
     return (small.astype(np.float32) / np.float32(255.0)).reshape(INPUT_SIZE)
 
@@ -110,8 +127,10 @@ class DockingInput:
     is preprocessed once, where the learner is.
     """
 
-    def __init__(self, roi: Roi = ROI, stream: str = "camera") -> None:
-        self.roi, self.stream = roi, stream
+    def __init__(self, roi: Roi = ROI, stream: str = "camera", grey: str = "mask") -> None:
+        if grey not in GREY_MODES:
+            raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
+        self.roi, self.stream, self.grey = roi, stream, grey
 
     def __call__(self, samples: Mapping[str, np.ndarray]) -> np.ndarray:
-        return docking_input(samples[self.stream], self.roi)
+        return docking_input(samples[self.stream], self.roi, self.grey)

@@ -15,4 +15,5 @@ def make_agent(settings: DockingSettings, seed: int) -> AgentSide:
     n_actions = 6 if settings.turn_actions else 4
     learner = DockingAgent(settings.part(DockingConfig), seed, n_inputs=INPUT_SIZE, n_actions=n_actions,
                            image_width=INPUT_WIDTH, mirror_actions=MIRROR_ACTIONS[:n_actions])
-    return AgentSide(learner, DockingInput(centred_roi(settings.roi_width), stream="camera"), CONTRACT.motor)
+    return AgentSide(learner, DockingInput(centred_roi(settings.roi_width), stream="camera",
+                                                     grey=settings.input_grey), CONTRACT.motor)

@@ -58,6 +58,22 @@ def test_the_agent_half_preprocesses_once_in_the_tasks_roi_and_answers_with_the_
     assert four.mirror_actions == (0, 1, 3, 2)
 
 
+def test_the_agent_half_makes_the_worlds_grey_level_and_the_robot_half_its_variants():
+    frame = np.zeros((120, 160, 3), np.uint8)
+    frame[50:70, 60:70] = (230, 10, 10)
+    side = KIND.make_agent(DockingSettings(input_grey="luminance"), seed=0)
+    np.testing.assert_array_equal(side.observation({"camera": frame}), docking_input(frame, grey="luminance"))
+    assert side.observation({"camera": frame}).max() < 0.5 < docking_input(frame).max()
+    robot = KIND.make_robot(DockingSettings(scenario="complex", start_far=1.5, dock_width=0.2, dock_depth=0.08,
+                                            forward_step=0.06, side_step=0.04), seed=0)
+    try:
+        world = robot.env.unwrapped
+        assert (world.complex_extra_depth, world.dock_half_width, world.forward_step, world.side_step) == \
+            pytest.approx((0.6, 0.1, 0.06, 0.04))
+    finally:
+        robot.env.close()
+
+
 def test_the_robot_half_runs_the_tasks_world_and_schedule():
     settings = DockingSettings(scenario="complex", turn_actions=True, turn_step=0.03, warmup_episodes=2,
                                eval_every=1, eval_episodes=1)
