@@ -42,9 +42,14 @@ def blind_env(turn_actions: bool):
     return BlindDockingEnv(scenario="complex", turn_actions=turn_actions)
 
 
-def oracle_action(pose, turn_actions: bool, far_tol=0.1, near_tol=0.035, yaw_tol=0.1) -> int:
+def oracle_action(pose, turn_actions: bool, far_tol=0.1, near_tol=0.035, yaw_tol=0.1,
+                  dock: tuple[float, float] | None = None) -> int:
+    """`dock`: the docking region's (near, far) distance, the default world's if not given."""
     from sim.docking import DOCK_FAR, DOCK_NEAR
     from sim.docking_config import BACKWARD, FORWARD, LEFT, RIGHT, TURN_LEFT, TURN_RIGHT
+
+    if dock is not None:
+        DOCK_NEAR, DOCK_FAR = dock  # noqa: N806 (the same names as the module constants)
 
     x, y, yaw = (float(v) for v in pose)
     if turn_actions and abs(yaw) > yaw_tol:

@@ -1,4 +1,5 @@
-"""CLI of the docking experiments: `enact experiment docking` and `enact experiment docking-bounds`.
+"""CLI of the docking experiments: `enact experiment docking`, `enact experiment docking-bounds` and
+`enact experiment docking-world`.
 
 Every flag is generated from a settings model (services/settings_models.py): the task's
 `DockingSettings` and the experiment's `DockingProtocol`. A preset (`--preset`, default `enact`;
@@ -79,6 +80,20 @@ def register(groups) -> None:
         protocol = resolve(BoundsProtocol, given)
         typer.echo(json.dumps(run_bounds(protocol.seed, protocol.test_trials, protocol.out), indent=2))
 
+    def world(given: dict[str, Any]) -> None:
+        from experiments.docking.world_facts import WorldFactsProtocol, run_world_facts
+        from sim.docking_config import DockingWorldConfig
+
+        config = resolve(DockingWorldConfig, {k: v for k, v in given.items() if k in DockingWorldConfig.model_fields})
+        protocol = resolve(WorldFactsProtocol, {k: v for k, v in given.items() if k not in DockingWorldConfig.model_fields})
+        typer.echo(json.dumps(run_world_facts(config, protocol), indent=2))
+
+    from experiments.docking.world_facts import WorldFactsProtocol
+    from sim.docking_config import DockingWorldConfig
+
+    model_command(groups.experiment, "docking-world", [WorldFactsProtocol, DockingWorldConfig], world,
+                  "What a docking world (variant) offers without the learner: random-walk and oracle success, "
+                  "what the input shows of the landmark by distance.")
     model_command(groups.experiment, "docking-bounds", [BoundsProtocol], bounds,
                   "Upper bounds without the vision learner: a true-pose oracle and tabular SARSA on pose bins.")
     model_command(groups.experiment, "docking", [DockingProtocol, DockingSettings], run_command,
