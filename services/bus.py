@@ -37,6 +37,17 @@ def open_session(settings: Settings, listen: Iterable[str] | None = None,
     return zenoh.open(zenoh_config(settings.zenoh_mode, listen, connect))
 
 
+def listen_endpoints(settings: Settings) -> list[str]:
+    """Where a service alone listens: `--listen` / ENACT_ZENOH_LISTEN, else a free loopback port.
+
+    The port is picked here rather than left to Zenoh (`:0`) so that the service can print the
+    endpoint that others connect to. A client listens nowhere.
+    """
+    if settings.zenoh_listen or settings.zenoh_mode == "client":
+        return list(settings.zenoh_listen)
+    return [f"tcp/127.0.0.1:{free_tcp_port()}"]
+
+
 def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP) as sock:
         sock.bind(("127.0.0.1", 0))
@@ -96,6 +107,28 @@ class Inbox:
             return self._queue.get(timeout=timeout)
         except queue.Empty:
             return None
+
+
+MAX_ALIVE_NAMES = 100_000  # a flood of made-up tokens must not grow one query's answer without bound
+
+
+def alive_names(session: zenoh.Session, selector: str, timeout: float) -> set[str]:
+    """The last key chunk of every liveliness token matching `selector`, by one liveliness query.
+
+    The replies go to a callback into a set rather than to the default handler, a 256-reply
+    channel that blocks Zenoh's thread once full; the query ends when every router and peer has
+    answered or at `timeout`, and its `drop` says so.
+    """
+    names: set[str] = set()
+    done = threading.Event()
+
+    def on_reply(reply: zenoh.Reply) -> None:
+        if reply.ok is not None and len(names) < MAX_ALIVE_NAMES:
+            names.add(last_chunk(str(reply.ok.key_expr)))
+
+    session.liveliness().get(selector, zenoh.handlers.Callback(on_reply, done.set), timeout=timeout)
+    done.wait(timeout + 1.0)  # drop comes at the latest at the timeout; the margin is for a loaded machine
+    return set(names)
 
 
 def query_body(query: zenoh.Query) -> dict[str, Any]:

@@ -8,6 +8,10 @@ Writes  enact/v1/robots/<robot>/sensors/<stream> the task kind's sensor streams,
         enact/v1/alive/sims/<sim>                its own token
 Serves  enact/v1/sims/<sim>/rpc/<method>         robots.spawn|despawn|list, status
 
+A world spawned for a task remembers that task's id (`task_id`), so that the control plane can say
+which simulator runs a task's robot and remove, when the task is deleted, exactly the world it
+spawned for it and never one that another task or a person spawned.
+
 Modes per robot:
 * lockstep: publish the observation, wait for the command that answers it (re-publishing it every
   `lockstep_resend_s` so a late agent picks it up), then step. Learning runs as fast as the agent.
@@ -55,6 +59,7 @@ class SimulatedRobot:
     published_at: float = 0.0
     next_tick: float = 0.0
     settings: dict[str, Any] = field(default_factory=dict)
+    task_id: str | None = None  # the task this world was spawned for (None: spawned by hand)
 
 
 class SimService:
@@ -210,10 +215,17 @@ class SimService:
             raise RpcError(422, "robot_id must be 1-64 characters of letters, digits, '-', '_' or '.'")
         if name not in KIND_NAMES:
             raise RpcError(422, f"unknown task kind {name!r}")
+        task_id = body.get("task_id")
+        if task_id is not None and not wire.valid_id(task_id):
+            raise RpcError(422, "task_id must be 1-64 characters of letters, digits, '-', '_' or '.'")
         if robot_id in self.robots:
-            if self.robots[robot_id].kind != name:
-                raise RpcError(409, f"robot {robot_id!r} already runs a {self.robots[robot_id].kind} world")
-            return self._describe(self.robots[robot_id])
+            existing = self.robots[robot_id]
+            if existing.kind != name:
+                raise RpcError(409, f"robot {robot_id!r} already runs a {existing.kind} world")
+            if task_id is not None and existing.task_id != task_id:
+                # one world per robot id: a second one would publish on the same keys (a twin)
+                raise RpcError(409, f"robot {robot_id!r} is already simulated for task {existing.task_id!r}")
+            return self._describe(existing)
         kind = get_kind(name)
         mode = body.get("mode") or self.settings.sim_mode
         if mode not in ("lockstep", "realtime"):
@@ -229,7 +241,7 @@ class SimService:
             token=self.session.liveliness().declare_token(wire.robot_token_key(robot_id)),
             publishers=publishers,
             motor_sub=self.session.declare_subscriber(wire.motor_key(robot_id), self.inbox.sample_handler("motor")),
-            next_tick=time.monotonic(), settings=settings.model_dump(mode="json"),
+            next_tick=time.monotonic(), settings=settings.model_dump(mode="json"), task_id=task_id,
         )
         self.robots[robot_id] = robot
         self._publish(robot, [world.reset()])
@@ -237,9 +249,13 @@ class SimService:
         return self._describe(robot)
 
     def _despawn(self, body: dict[str, Any]) -> dict[str, Any]:
-        robot = self.robots.pop(body.get("robot_id"), None)
+        """Remove a world; with `task_id`, only if it was spawned for that task."""
+        robot = self.robots.get(body.get("robot_id"))
         if robot is None:
             raise RpcError(404, f"no simulated robot {body.get('robot_id')!r}")
+        if body.get("task_id") is not None and body["task_id"] != robot.task_id:
+            raise RpcError(409, f"robot {body['robot_id']!r} was not spawned for task {body['task_id']!r}")
+        del self.robots[body["robot_id"]]
         robot.token.undeclare()
         robot.motor_sub.undeclare()
         for pub in robot.publishers.values():
@@ -250,7 +266,8 @@ class SimService:
     def _describe(self, robot: SimulatedRobot) -> dict[str, Any]:
         w = robot.world
         return {"robot_id": w.robot_id, "kind": robot.kind, "mode": robot.mode, "episode": w.episode, "step": w.step,
-                "steps": w.steps_total, "episodes": w.episodes_done, "successes": w.successes, "sim_id": self.sim_id}
+                "steps": w.steps_total, "episodes": w.episodes_done, "successes": w.successes, "sim_id": self.sim_id,
+                "task_id": robot.task_id}
 
     def _list(self, _body: dict[str, Any]) -> list[dict[str, Any]]:
         return [self._describe(r) for r in self.robots.values()]

@@ -3,6 +3,13 @@
 Each service gets its own Zenoh session, as it would on separate machines. The sessions are peers
 on loopback with multicast scouting off: the simulator listens on one port, the agent on another
 and connects to the simulator, the control plane connects to both.
+
+The way in for robots is a Zenoh router session of the same process, listening on the stack's
+public endpoints (`ENACT_ZENOH_LISTEN` / `--listen`; `enact up` defaults to tcp/127.0.0.1:7447)
+and on one more loopback port that the three services connect to. A router forwards between
+everything connected to it, so a robot in client mode, or a peer whose only `connect/endpoints`
+is the public one, reaches all three services with nothing else to configure; the services keep
+their direct peer links to one another, so their own traffic does not go through the router.
 """
 
 from __future__ import annotations
@@ -34,6 +41,8 @@ class Stack:
     server: uvicorn.Server | None = None
     sessions: list[zenoh.Session] = field(default_factory=list)
     endpoints: dict[str, str] = field(default_factory=dict)  # service -> its loopback Zenoh endpoint
+    listen: list[str] = field(default_factory=list)  # where robots connect: the router's public endpoints
+    router: zenoh.Session | None = None
     _server_thread: threading.Thread | None = None
 
     @property
@@ -41,10 +50,16 @@ class Stack:
         return f"http://{self.settings.api_host}:{self.settings.api_port}"
 
     def start(self, with_sim: bool = True, with_agent: bool = True, with_api: bool = True) -> "Stack":
-        ports = {name: free_tcp_port() for name in ("sim", "agent", "api")}
+        ports = {name: free_tcp_port() for name in ("sim", "agent", "api", "router")}
         endpoint = self.endpoints = {name: f"tcp/127.0.0.1:{port}" for name, port in ports.items()}
+        # No public endpoint given (the tests): a free loopback port, never a fixed one that may be taken.
+        self.listen = list(self.settings.zenoh_listen) or [f"tcp/127.0.0.1:{free_tcp_port()}"]
+        # The services reach the router on a loopback port of their own, whatever the public
+        # endpoints are (0.0.0.0, another interface, a port taken later by nobody else).
+        self.router = zenoh.open(zenoh_config("router", [*self.listen, endpoint["router"]], []))
+        self.sessions.append(self.router)
         open_ = lambda name, connect: zenoh.open(  # noqa: E731
-            zenoh_config("peer", [endpoint[name]], connect + list(self.settings.zenoh_connect)))
+            zenoh_config("peer", [endpoint[name]], connect + [endpoint["router"]] + list(self.settings.zenoh_connect)))
         if with_sim:
             session = open_("sim", [])
             self.sessions.append(session)

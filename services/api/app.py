@@ -30,6 +30,7 @@ def create_app(settings: Settings | None = None, session: zenoh.Session | None =
         try:
             yield
         finally:
+            app.state.control.close()
             if own:
                 app.state.control.session.close()
 

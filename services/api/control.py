@@ -3,6 +3,14 @@
 It keeps no task state of its own: tasks live in agents, worlds in simulators, and both are found
 through liveliness and asked through their queryables, so the control plane, the agents and the
 simulators can run on different machines and restart independently.
+
+Discovery has two sources, because neither is enough alone. A liveliness query can come back empty
+while the tokens are up: measured on Zenoh 1.10 on loopback, 1 to 4 % of back-to-back queries for
+`alive/agents/*` and `alive/robots/*` missed a live token, with a router in between or without,
+and about half of the immediate retries missed again. A liveliness subscriber (with history) kept
+every token in the same runs, but a token it never heard of stays unknown. So a name counts as
+alive if either the subscriber's view or a liveliness query has it, and the query is asked, and
+asked again, before the control plane answers "nobody is alive".
 """
 
 from __future__ import annotations
@@ -14,11 +22,47 @@ from typing import Any
 import zenoh
 
 from clients import wire
-from services.bus import rpc_call, rpc_one
+from services.bus import alive_names, rpc_call, rpc_one
 from clients.wire import RpcError
 from services.settings import Settings
 
 CREATE_TIMEOUT_S = 60.0  # tasks.create may load or build a large learner on a loaded machine
+QUERY_TRIES = 3  # liveliness queries before "none is alive": a miss is often repeated at once (see above)
+ALIVE_ALL = f"{wire.PREFIX}/alive/**"
+
+
+class LiveTokens:
+    """The liveliness tokens under enact/v1/alive/** as a liveliness subscriber sees them.
+
+    The callback runs on a Zenoh thread: it only updates a set under a lock, never blocks or calls Zenoh.
+    """
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self._names: dict[str, set[str]] = {"agents": set(), "sims": set(), "robots": set()}
+        self._lock = threading.Lock()
+        self._sub = session.liveliness().declare_subscriber(ALIVE_ALL, self._on_sample, history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        chunks = str(sample.key_expr).split("/")
+        if len(chunks) != 4 or chunks[2] not in self._names:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._names[chunks[2]].add(chunks[3])
+            else:
+                self._names[chunks[2]].discard(chunks[3])
+
+    def names(self, group: str) -> set[str]:
+        with self._lock:
+            return set(self._names[group])
+
+    def forget(self, group: str, name: str) -> None:
+        """`name` did not answer: let the next lookup ask liveliness again rather than trust this view."""
+        with self._lock:
+            self._names[group].discard(name)
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 class ControlPlane:
@@ -28,24 +72,41 @@ class ControlPlane:
         self.timeout = settings.rpc_timeout_s
         self.http_requests: Counter[tuple[str, str, int]] = Counter()
         self._lock = threading.Lock()
+        self.live = LiveTokens(session)
+
+    def close(self) -> None:
+        self.live.close()
 
     # --- discovery -------------------------------------------------------------------------
 
-    def _alive(self, selector: str) -> list[str]:
-        names = set()
-        for reply in self.session.liveliness().get(selector, timeout=self.timeout):
-            if reply.ok is not None:
-                names.add(wire.last_chunk(str(reply.ok.key_expr)))
+    def _alive(self, group: str, selector: str, exclude: frozenset[str] = frozenset()) -> list[str]:
+        """Alive names of `group`: the subscriber's view, and a liveliness query whenever that view
+        has none (left after `exclude`, those that just failed to answer), up to QUERY_TRIES times."""
+        names = self.live.names(group) - exclude
+        for _ in range(QUERY_TRIES):
+            if names:
+                break
+            names = alive_names(self.session, selector, self.timeout) - exclude
         return sorted(names)
 
     def agents(self) -> list[str]:
-        return self._alive(wire.ALIVE_AGENTS)
+        return self._alive("agents", wire.ALIVE_AGENTS)
 
     def sims(self) -> list[str]:
-        return self._alive(wire.ALIVE_SIMS)
+        return self._alive("sims", wire.ALIVE_SIMS)
 
     def robots(self) -> list[str]:
-        return self._alive(wire.ALIVE_ROBOTS)
+        # a union, not a fallback: one robot seen by the subscriber must not hide another one
+        return sorted(self.live.names("robots") | alive_names(self.session, wire.ALIVE_ROBOTS, self.timeout))
+
+    def robot_alive(self, robot: str) -> bool:
+        """Is a robot with this id up? A liveliness query on its own token decides, asked up to
+        QUERY_TRIES times since one query can miss; the subscriber's view is a further yes."""
+        key = wire.robot_token_key(robot)
+        for _ in range(QUERY_TRIES):
+            if alive_names(self.session, key, self.timeout) or robot in self.live.names("robots"):
+                return True
+        return False
 
     def _pick(self, wanted: str | None, alive: list[str], what: str) -> str:
         if wanted is not None:
@@ -77,44 +138,80 @@ class ControlPlane:
 
     # --- tasks -----------------------------------------------------------------------------
 
+    def _create_on_agent(self, wanted: str | None, request: dict[str, Any]) -> dict[str, Any]:
+        """tasks.create on the wanted agent or the first live one. An agent that does not answer at
+        all is taken for gone (a stale view): liveliness is asked again and the next one is tried."""
+        failed: set[str] = set()
+        while True:
+            agent = self._pick(wanted, self._alive("agents", wire.ALIVE_AGENTS, frozenset(failed)), "agent")
+            try:
+                # Creating a learner can take seconds (a categorization task may train its RNNPB): a
+                # short RPC timeout would report 503 for a task that is then created.
+                task = rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.create"), request,
+                               max(self.timeout, CREATE_TIMEOUT_S))
+            except RpcError as exc:
+                if exc.status != 503 or wanted is not None:
+                    raise
+                failed.add(agent)
+                self.live.forget("agents", agent)
+                continue
+            return {**task, "agent_id": agent}
+
     def create_task(self, request: dict[str, Any]) -> dict[str, Any]:
-        agent = self._pick(request.pop("agent_id", None), self.agents(), "agent")
+        agent_wanted = request.pop("agent_id", None)
         sim_wanted = request.pop("sim_id", None)
         mode = request.pop("mode", None)
-        # Creating a learner can take seconds (a categorization task may train its RNNPB): a short RPC
-        # timeout would report 503 for a task that is then created.
-        task = rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.create"), request,
-                       max(self.timeout, CREATE_TIMEOUT_S))
-        task["agent_id"] = agent
+        simulate = request.pop("simulate", None)
         robot = request["robot_id"]
-        if robot in self.robots():
-            task["simulated_by"] = None  # a live robot (real or already simulated) streams in
-            return task
-        sims = self.sims()
-        if not sims and sim_wanted is None:
-            task["simulated_by"] = None  # no simulator: the task waits for a robot to connect
+        # Decide before the task exists, so that a refusal leaves nothing behind. simulate=false:
+        # the robot comes from outside, never spawn (no twin, whatever liveliness says).
+        alive = simulate is not False and self.robot_alive(robot)
+        if simulate is True and alive:
+            raise RpcError(409, f"robot {robot!r} is already alive; a simulated one would be its twin on the "
+                                "same keys (leave 'simulate' out, or false, to drive the live one)")
+        spawn = simulate is True or (simulate is None and not alive and (sim_wanted is not None or self.sims()))
+        sim = self._pick(sim_wanted, self.sims(), "simulator") if spawn else None
+        task = self._create_on_agent(agent_wanted, request)
+        task["simulated_by"] = None  # a live robot streams in, or the task waits for one to connect
+        if sim is None:
             return task
         try:
-            sim = self._pick(sim_wanted, sims, "simulator")
             rpc_one(self.session, wire.sim_rpc_key(sim, "robots.spawn"),
                     {"robot_id": robot, "kind": request["kind"], "settings": task["settings"],
-                     "seed": request.get("seed", 0), "mode": mode, "offsets": task.get("episode_offsets")},
+                     "seed": request.get("seed", 0), "mode": mode, "offsets": task.get("episode_offsets"),
+                     "task_id": task["id"]},
                     max(self.timeout, 30.0))
         except RpcError:
-            rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.delete"), {"task_id": task["id"]}, self.timeout)
+            rpc_one(self.session, wire.agent_rpc_key(task["agent_id"], "tasks.delete"), {"task_id": task["id"]},
+                    self.timeout)
             raise
         task["simulated_by"] = sim
         return task
+
+    def _worlds(self) -> list[dict[str, Any]]:
+        """Every simulated robot of every live simulator, each with its `sim_id` and owning `task_id`."""
+        worlds = []
+        for _, reply in rpc_call(self.session, wire.sim_rpc_key("*", "robots.list"), None, self.timeout):
+            if reply.get("ok"):
+                worlds.extend(reply["result"])
+        return worlds
+
+    def _simulated_by(self, task: dict[str, Any]) -> str | None:
+        return next((w["sim_id"] for w in self._worlds()
+                     if w.get("task_id") == task["id"] and w["robot_id"] == task["robot_id"]), None)
 
     def list_tasks(self) -> list[dict[str, Any]]:
         tasks = []
         for agent, reply in self._all_agents("tasks.list"):
             if reply.get("ok"):
                 tasks.extend({**t, "agent_id": agent} for t in reply["result"])
-        return sorted(tasks, key=lambda t: t["created"])
+        owners = {(w.get("task_id"), w["robot_id"]): w["sim_id"] for w in self._worlds()}
+        return sorted(({**t, "simulated_by": owners.get((t["id"], t["robot_id"]))} for t in tasks),
+                      key=lambda t: t["created"])
 
     def get_task(self, task_id: str) -> dict[str, Any]:
-        return self._on_task("tasks.get", task_id)
+        task = self._on_task("tasks.get", task_id)
+        return {**task, "simulated_by": self._simulated_by(task)}
 
     def episodes(self, task_id: str, start: int, limit: int) -> list[dict[str, Any]]:
         return self._on_task("tasks.episodes", task_id, {"start": start, "limit": limit})
@@ -123,12 +220,19 @@ class ControlPlane:
         return self._on_task("tasks.resume" if on else "tasks.stop", task_id)
 
     def delete_task(self, task_id: str) -> dict[str, Any]:
+        """Remove the task, and the simulated robot spawned for it, if any: only a world that records
+        this task as its owner is despawned, so an outside robot or another task's world stays."""
         task = self._on_task("tasks.delete", task_id)
-        for sim in self.sims():
+        task["simulated_by"] = None
+        for world in self._worlds():
+            if world.get("task_id") != task_id or world["robot_id"] != task["robot_id"]:
+                continue
             try:
-                rpc_one(self.session, wire.sim_rpc_key(sim, "robots.despawn"), {"robot_id": task["robot_id"]}, self.timeout)
+                rpc_one(self.session, wire.sim_rpc_key(world["sim_id"], "robots.despawn"),
+                        {"robot_id": task["robot_id"], "task_id": task_id}, self.timeout)
+                task["simulated_by"] = world["sim_id"]  # what it was simulated by, now despawned
             except RpcError:
-                pass  # that simulator did not run this robot
+                pass  # gone already, or respawned for another task since the list
         return task
 
     def checkpoint(self, task_id: str) -> dict[str, Any]:
@@ -161,11 +265,7 @@ class ControlPlane:
 
     def robots_detail(self) -> list[dict[str, Any]]:
         alive = self.robots()
-        worlds: dict[str, dict[str, Any]] = {}
-        for key, reply in rpc_call(self.session, wire.sim_rpc_key("*", "robots.list"), None, self.timeout):
-            if reply.get("ok"):
-                for world in reply["result"]:
-                    worlds[world["robot_id"]] = world
+        worlds = {world["robot_id"]: world for world in self._worlds()}
         tasks = {t["robot_id"]: t["id"] for t in self.list_tasks()}
         return [{"robot_id": r, "simulated": r in worlds, "world": worlds.get(r), "task_id": tasks.get(r)}
                 for r in alive]

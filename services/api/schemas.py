@@ -37,6 +37,16 @@ class _TaskCreateBase(BaseModel):
     resume: Literal["latest"] | None = None
     learning: bool | None = Field(None, description="false: start with learning off, e.g. to evaluate a checkpoint; "
                                                     "default: on, or for a resumed task as it was")
+    simulate: bool | None = Field(None, description="true: spawn a simulated robot for this task (409 if a robot "
+                                                    "with this id is already alive); false: the robot comes from "
+                                                    "outside, never spawn one; default: spawn only if a liveliness "
+                                                    "query finds no robot with this id and a simulator is alive")
+
+    @model_validator(mode="after")
+    def _sim_id_needs_a_simulation(self) -> "_TaskCreateBase":
+        if self.simulate is False and self.sim_id is not None:
+            raise ValueError("'sim_id' names a simulator to spawn the robot on, but 'simulate' is false")
+        return self
 
 
 def _task_create_model(kind) -> type[BaseModel]:
@@ -78,7 +88,8 @@ class TaskStatus(BaseModel):
                                                           "test policy, learning off); null until the first")
     greedy_window: int
     dropped: dict[str, int]
-    simulated_by: str | None = None
+    simulated_by: str | None = Field(None, description="the simulator that runs the robot spawned for this task; "
+                                                       "null for a robot from outside (or none yet)")
 
 
 class Preset(BaseModel):
