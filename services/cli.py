@@ -21,7 +21,10 @@ bench_app = typer.Typer(help="Benchmarks (figures go to docs/results.md).", no_a
 app.add_typer(bench_app, name="bench")
 
 Connect = Annotated[Optional[list[str]], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable); default ENACT_ZENOH_CONNECT")]
-Listen = Annotated[Optional[list[str]], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable); default ENACT_ZENOH_LISTEN")]
+Listen = Annotated[Optional[list[str]], typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable); default ENACT_ZENOH_LISTEN, else a free loopback port (printed at start)")]
+UpListen = Annotated[Optional[list[str]], typer.Option("--listen", help="Zenoh endpoint robots connect to (repeatable); default ENACT_ZENOH_LISTEN, else tcp/127.0.0.1:7447 (loopback only)")]
+
+UP_LISTEN = "tcp/127.0.0.1:7447"  # the documented way in of `enact up`: Zenoh's usual port, this machine only
 Mode = Annotated[Optional[str], typer.Option("--mode", help="Zenoh mode: peer, client or router; default ENACT_ZENOH_MODE")]
 CheckpointDir = Annotated[Optional[Path], typer.Option("--checkpoint-dir", help="default ENACT_CHECKPOINT_DIR")]
 
@@ -31,6 +34,18 @@ def _settings(**overrides: object) -> Settings:
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per progress poll is noise
     return settings
+
+
+def _listening(settings: Settings) -> tuple[Settings, str]:
+    """The settings with the endpoints this service will listen on made explicit, and a line saying
+    where others connect: a free loopback port is picked here, not by Zenoh, so that it can be printed."""
+    from services.bus import listen_endpoints
+
+    listen = listen_endpoints(settings)
+    settings = settings.with_overrides(zenoh_listen=listen)
+    where = (f"Zenoh {settings.zenoh_mode} listening on {', '.join(listen)}" if listen
+             else f"Zenoh client of {', '.join(settings.zenoh_connect) or 'nobody'}")
+    return settings, where
 
 
 def _wait_for_signal() -> None:
@@ -53,15 +68,21 @@ def up(
                                                        "(default enact; a resumed task keeps its own)")] = None,
     checkpoint_dir: CheckpointDir = None,
     connect: Connect = None,
+    listen: UpListen = None,
 ) -> None:
-    """All services in one process (what `make run` starts); Ctrl-C checkpoints and stops."""
+    """All services in one process (what `make run` starts); Ctrl-C checkpoints and stops.
+
+    Robots connect to the printed Zenoh endpoint (client mode, or a peer with it as its only
+    connect endpoint); nothing else is needed."""
     from services.console import run_embedded
     from services.tasks.presets import PRESET_NAMES
 
     if preset is not None and preset not in PRESET_NAMES:
         raise typer.BadParameter(f"preset must be one of {PRESET_NAMES}, got {preset!r}")
     settings = _settings(api_host=host, api_port=port, default_task=task, robot_id=robot_id,
-                         checkpoint_dir=checkpoint_dir, zenoh_connect=connect)
+                         checkpoint_dir=checkpoint_dir, zenoh_connect=connect, zenoh_listen=listen)
+    if not settings.zenoh_listen:
+        settings = settings.with_overrides(zenoh_listen=[UP_LISTEN])
     run_embedded(settings, scenario=scenario, fresh=fresh, preset=preset)
 
 
@@ -76,9 +97,10 @@ def sim(
     from services.sim_service import SimService
 
     settings = _settings(sim_id=sim_id, sim_mode=sim_mode, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode)
+    settings, where = _listening(settings)
     session = open_session(settings)
     service = SimService(settings, session).start()
-    typer.echo(f"simulator {settings.sim_id} up ({settings.sim_mode}); Ctrl-C to stop")
+    typer.echo(f"simulator {settings.sim_id} up ({settings.sim_mode}); {where}; Ctrl-C to stop")
     _wait_for_signal()
     service.stop()
     session.close()
@@ -96,9 +118,10 @@ def agent(
 
     settings = _settings(agent_id=agent_id, checkpoint_dir=checkpoint_dir, zenoh_connect=connect,
                          zenoh_listen=listen, zenoh_mode=mode)
+    settings, where = _listening(settings)
     session = open_session(settings)
     service = AgentService(settings, session).start()
-    typer.echo(f"agent {settings.agent_id} up; checkpoints in {settings.checkpoint_dir}; Ctrl-C to stop")
+    typer.echo(f"agent {settings.agent_id} up; {where}; checkpoints in {settings.checkpoint_dir}; Ctrl-C to stop")
     _wait_for_signal()
     for record in service.stop(checkpoint=True):
         typer.echo(f"checkpoint {record['id']}")
@@ -117,6 +140,8 @@ def api(
     from services.api.app import create_app
 
     settings = _settings(api_host=host, api_port=port, zenoh_connect=connect, zenoh_listen=listen, zenoh_mode=mode)
+    settings, where = _listening(settings)
+    typer.echo(f"control plane on http://{settings.api_host}:{settings.api_port}; {where}")
     uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, log_level="info")
 
 

@@ -12,7 +12,7 @@ from rich.live import Live
 from rich.table import Table
 
 from services.settings import Settings
-from services.stack import Stack, port_is_free
+from services.stack import Stack, port_is_free, tcp_host_port
 
 
 def _rate(rate: float | None, window: int) -> str:
@@ -49,7 +49,15 @@ def run_embedded(settings: Settings, scenario: str = "simple", fresh: bool = Fal
         console.print(f"[red]port {settings.api_port} on {settings.api_host} is in use; "
                       f"set ENACT_API_PORT or --port[/red]")
         raise SystemExit(2)
+    for endpoint in settings.zenoh_listen:
+        host, port = tcp_host_port(endpoint)
+        if port and not port_is_free(host, port):
+            console.print(f"[red]Zenoh endpoint {endpoint} is in use (another enact up, or a Zenoh router?); "
+                          f"set ENACT_ZENOH_LISTEN or --listen[/red]")
+            raise SystemExit(2)
     stack = Stack(settings).start()
+    console.print(f"robots connect to Zenoh at {', '.join(stack.listen)} (client mode, or a peer with it as "
+                  f"connect/endpoints; docs/protocol.md)")
     console.print(f"API on {stack.base_url} (OpenAPI at {stack.base_url}/docs); "
                   f"checkpoints in {settings.checkpoint_dir.resolve()}")
     stop = threading.Event()

@@ -109,3 +109,12 @@ def port_is_free(host: str, port: int) -> bool:
         except OSError:
             return False
     return True
+
+
+def tcp_host_port(endpoint: str) -> tuple[str, int]:
+    """(host, port) of a `tcp/HOST:PORT` endpoint, ("", 0) for anything else (checked by Zenoh itself)."""
+    if not endpoint.startswith("tcp/"):
+        return "", 0
+    host, _, port = endpoint[4:].split("#")[0].rpartition(":")
+    host = host.strip("[]")
+    return (host, int(port)) if host and port.isdigit() else ("", 0)

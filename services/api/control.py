@@ -16,6 +16,7 @@ asked again, before the control plane answers "nobody is alive".
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -27,8 +28,15 @@ from clients.wire import RpcError
 from services.settings import Settings
 
 CREATE_TIMEOUT_S = 60.0  # tasks.create may load or build a large learner on a loaded machine
-QUERY_TRIES = 3  # liveliness queries before "none is alive": a miss is often repeated at once (see above)
+QUERY_TRIES = 4  # liveliness queries before "none is alive": a miss is often repeated at once (see above)
 ALIVE_ALL = f"{wire.PREFIX}/alive/**"
+
+
+def _pause(attempt: int) -> None:
+    """Before a repeated liveliness query: misses come in runs of back-to-back queries, and 10-40 ms
+    apart none was seen; the first query goes at once."""
+    if attempt:
+        time.sleep(0.01 * 2 ** (attempt - 1))
 
 
 class LiveTokens:
@@ -43,14 +51,14 @@ class LiveTokens:
         self._sub = session.liveliness().declare_subscriber(ALIVE_ALL, self._on_sample, history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        chunks = str(sample.key_expr).split("/")
-        if len(chunks) != 4 or chunks[2] not in self._names:
+        chunks = str(sample.key_expr).split("/")  # enact/v1/alive/<group>/<name>
+        if len(chunks) != 5 or chunks[3] not in self._names:
             return
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
-                self._names[chunks[2]].add(chunks[3])
+                self._names[chunks[3]].add(chunks[4])
             else:
-                self._names[chunks[2]].discard(chunks[3])
+                self._names[chunks[3]].discard(chunks[4])
 
     def names(self, group: str) -> set[str]:
         with self._lock:
@@ -83,9 +91,10 @@ class ControlPlane:
         """Alive names of `group`: the subscriber's view, and a liveliness query whenever that view
         has none (left after `exclude`, those that just failed to answer), up to QUERY_TRIES times."""
         names = self.live.names(group) - exclude
-        for _ in range(QUERY_TRIES):
+        for attempt in range(QUERY_TRIES):
             if names:
                 break
+            _pause(attempt)
             names = alive_names(self.session, selector, self.timeout) - exclude
         return sorted(names)
 
@@ -103,7 +112,8 @@ class ControlPlane:
         """Is a robot with this id up? A liveliness query on its own token decides, asked up to
         QUERY_TRIES times since one query can miss; the subscriber's view is a further yes."""
         key = wire.robot_token_key(robot)
-        for _ in range(QUERY_TRIES):
+        for attempt in range(QUERY_TRIES):
+            _pause(attempt)
             if alive_names(self.session, key, self.timeout) or robot in self.live.names("robots"):
                 return True
         return False
@@ -143,7 +153,10 @@ class ControlPlane:
         all is taken for gone (a stale view): liveliness is asked again and the next one is tried."""
         failed: set[str] = set()
         while True:
-            agent = self._pick(wanted, self._alive("agents", wire.ALIVE_AGENTS, frozenset(failed)), "agent")
+            alive = self._alive("agents", wire.ALIVE_AGENTS, frozenset(failed))
+            if failed and not alive:
+                raise RpcError(503, f"agent {sorted(failed)} did not answer tasks.create and no other agent is alive")
+            agent = self._pick(wanted, alive, "agent")
             try:
                 # Creating a learner can take seconds (a categorization task may train its RNNPB): a
                 # short RPC timeout would report 503 for a task that is then created.
