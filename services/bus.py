@@ -163,7 +163,7 @@ def rpc_one(session: zenoh.Session, key: str, body: dict[str, Any] | None = None
     """Call one service; returns its result or raises RpcError with its status."""
     replies = rpc_call(session, key, body, timeout)
     if not replies:
-        raise RpcError(503, f"no reply from {last_chunk(key, -3)} within {timeout:g} s")
+        raise RpcError(503, f"no reply from {last_chunk(key, -3)} within {timeout:g} s", "no_reply")
     _, reply = replies[0]
     if not reply.get("ok"):
         raise RpcError(int(reply.get("status", 500)), str(reply.get("error", "unknown error")), reply.get("code"),

@@ -15,6 +15,8 @@ class Settings(BaseSettings):
     # Zenoh. Lists come from the environment comma-separated: ENACT_ZENOH_CONNECT=tcp/a:7447,tcp/b:7447
     zenoh_mode: Literal["peer", "client", "router"] = "peer"
     zenoh_connect: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    # Where a service listens (`--listen`). Empty: `enact up` listens on tcp/127.0.0.1:7447, the
+    # endpoint robots connect to; a service alone on a free loopback port; both print it.
     zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=list)
 
     # identities

@@ -163,7 +163,7 @@ class ControlPlane:
                 task = rpc_one(self.session, wire.agent_rpc_key(agent, "tasks.create"), request,
                                max(self.timeout, CREATE_TIMEOUT_S))
             except RpcError as exc:
-                if exc.status != 503 or wanted is not None:
+                if exc.code != "no_reply" or wanted is not None:  # a refusal is an answer: pass it on
                     raise
                 failed.add(agent)
                 self.live.forget("agents", agent)

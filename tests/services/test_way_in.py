@@ -250,3 +250,22 @@ def test_many_post_tasks_against_a_routed_deployment_give_no_503(settings, mode)
         agent.stop(checkpoint=False)
         for session in sessions + [router]:
             session.close()
+
+
+def test_an_empty_or_stale_agent_view_is_asked_again_before_any_503(stack, client):
+    control = stack.server.config.app.state.control
+    wait_until(lambda: control.live.names("agents") == {"agent-1"}, what="the subscriber's view")
+    # empty: the subscriber's view lost the agent; a liveliness query finds it
+    control.live.forget("agents", "agent-1")
+    first = client.post("/tasks", json={"kind": "reaching", "robot_id": "v-1", "simulate": False})
+    assert first.status_code == 201 and first.json()["agent_id"] == "agent-1", first.text
+    # stale: the view holds an agent that is gone (and sorts first); it does not answer, so it is
+    # forgotten and the live one is asked
+    with control.live._lock:
+        control.live._names["agents"] |= {"a-gone", "agent-1"}
+    second = client.post("/tasks", json={"kind": "reaching", "robot_id": "v-2", "simulate": False})
+    assert second.status_code == 201 and second.json()["agent_id"] == "agent-1", second.text
+    assert control.live.names("agents") == {"agent-1"}
+    # naming the gone agent is still an error, and says who did not answer
+    named = client.post("/tasks", json={"kind": "reaching", "robot_id": "v-3", "agent_id": "a-gone"})
+    assert named.status_code == 404 and "a-gone" in named.text
