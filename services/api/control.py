@@ -182,8 +182,9 @@ class ControlPlane:
         if simulate is True and alive:
             raise RpcError(409, f"robot {robot!r} is already alive; a simulated one would be its twin on the "
                                 "same keys (leave 'simulate' out, or false, to drive the live one)")
-        spawn = simulate is True or (simulate is None and not alive and (sim_wanted is not None or self.sims()))
-        sim = self._pick(sim_wanted, self.sims(), "simulator") if spawn else None
+        sims = self.sims() if simulate is not False else []
+        spawn = simulate is True or (simulate is None and not alive and (sim_wanted is not None or bool(sims)))
+        sim = self._pick(sim_wanted, sims, "simulator") if spawn else None
         task = self._create_on_agent(agent_wanted, request)
         task["simulated_by"] = None  # a live robot streams in, or the task waits for one to connect
         if sim is None:
@@ -237,15 +238,19 @@ class ControlPlane:
         this task as its owner is despawned, so an outside robot or another task's world stays."""
         task = self._on_task("tasks.delete", task_id)
         task["simulated_by"] = None
-        for world in self._worlds():
-            if world.get("task_id") != task_id or world["robot_id"] != task["robot_id"]:
-                continue
-            try:
-                rpc_one(self.session, wire.sim_rpc_key(world["sim_id"], "robots.despawn"),
-                        {"robot_id": task["robot_id"], "task_id": task_id}, self.timeout)
-                task["simulated_by"] = world["sim_id"]  # what it was simulated by, now despawned
-            except RpcError:
-                pass  # gone already, or respawned for another task since the list
+        # Every live simulator is asked by name, with the task id: each one checks the owner itself,
+        # so this removes exactly the task's world and never depends on one list that could miss it.
+        for sim in self.sims():
+            for attempt in range(QUERY_TRIES):
+                _pause(attempt)
+                try:
+                    rpc_one(self.session, wire.sim_rpc_key(sim, "robots.despawn"),
+                            {"robot_id": task["robot_id"], "task_id": task_id}, self.timeout)
+                    task["simulated_by"] = sim  # what it was simulated by, now despawned
+                except RpcError as exc:
+                    if exc.code == "no_reply":
+                        continue  # no answer at all: ask again
+                break  # despawned, or refused: not this simulator's world for this task (404, 409)
         return task
 
     def checkpoint(self, task_id: str) -> dict[str, Any]:
