@@ -101,6 +101,30 @@ def test_enact_up_prints_the_endpoint_a_robot_connects_to(tmp_path):
         process.wait(timeout=60)
 
 
+def test_a_service_alone_prints_the_free_endpoint_it_picked(tmp_path):
+    env = {**os.environ, "ENACT_LOG_LEVEL": "WARNING"}
+    env.pop("ENACT_ZENOH_LISTEN", None)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "agent", "--agent-id", "agent-alone", "--checkpoint-dir",
+         str(tmp_path / "ck")], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: queue.SimpleQueue = queue.SimpleQueue()
+    threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
+    session = None
+    try:
+        printed = ""
+        while "listening on" not in printed:
+            printed = lines.get(timeout=120)
+        endpoint = printed.split("listening on ", 1)[1].split(";")[0].strip()
+        assert endpoint.startswith("tcp/127.0.0.1:") and not endpoint.endswith(":0"), printed
+        session = plain_session("client", endpoint)
+        wait_until(lambda: alive_names(session, wire.ALIVE_AGENTS, 3) == {"agent-alone"}, what="agent at its endpoint")
+    finally:
+        if session is not None:
+            session.close()
+        process.terminate()
+        process.wait(timeout=60)
+
+
 def test_enact_up_listens_on_loopback_7447_by_default(monkeypatch):
     from typer.testing import CliRunner
 
