@@ -22,7 +22,6 @@ from clients import wire
 from services.agent_service import AgentService
 from services.api.app import create_app
 from services.bus import alive_names, free_tcp_port, open_session, zenoh_config
-from services.sim_service import SimService
 from tests.conftest import wait_until
 
 
