@@ -58,6 +58,26 @@ class OnlineLearner(Protocol):
         ...
 
 
+class Diverged(ArithmeticError):
+    """A learner's prediction error, an update or its weights became NaN or infinite.
+
+    A learner raises it *before* it applies the update when it can (the weights stay as they
+    were); the task that drives it then stops learning and restores its last finite weights.
+    """
+
+
+def state_finite(state: StateDict) -> bool:
+    """True when every float array of `state` is finite (RNG states and counters are not floats)."""
+    return all(np.isfinite(a).all() for a in state.values() if np.asarray(a).dtype.kind in "fc")
+
+
+def learner_finite(learner: Any) -> bool:
+    """Whether `learner`'s weights are finite: its own cheap `weights_finite()` if it has one,
+    else every float array of its state_dict (a copy, so callers keep this off the hot path)."""
+    check = getattr(learner, "weights_finite", None)
+    return bool(check()) if callable(check) else state_finite(learner.state_dict())
+
+
 def check_state_dict(expected: StateDict, given: StateDict) -> None:
     """Raise ValueError unless `given` has exactly the keys, shapes and dtypes of `expected`.
 

@@ -16,12 +16,13 @@ world and are constructor arguments.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from agent.base import StateDict, check_state_dict, load_rng_state, rng_state
+from agent.base import Diverged, StateDict, check_state_dict, load_rng_state, rng_state
 
 
 class DockingConfig(BaseModel):
@@ -379,6 +380,10 @@ class DockingAgent:
         self._warmup_views = [row.astype(np.float64) for row in views]
         self._in_warmup_episode = False
 
+    def weights_finite(self) -> bool:
+        """W, Q and the traces are finite (a few microseconds: checked after every learning step)."""
+        return bool(np.isfinite(self.W).all() and np.isfinite(self.Q).all() and np.isfinite(self.trace_Q).all())
+
     def hyperparameters(self) -> dict[str, Any]:
         return {**self.config.model_dump(), "n_inputs": self.n_inputs, "n_actions": self.n_actions,
                 "image_width": self.image_width, "mirror_actions": list(self.mirror_actions)}
@@ -454,6 +459,8 @@ class DockingAgent:
         s = features(self.W, I, c.beta_s)
         v = value(self.Q, s, action)
         delta = td_error(reward, v_next, v, c.gamma)  # Eq. 3.6
+        if not math.isfinite(delta):  # before any weight moves: the task restores and stops learning
+            raise Diverged(f"prediction error delta = {delta!r} (reward {reward!r}, v {v!r}, v' {v_next!r})")
         if traces:
             self.last_delta = delta
         # Both W rules are outer products row_coefficient_j * I_n; build only the coefficients.
@@ -469,9 +476,15 @@ class DockingAgent:
             self.trace_Q *= c.gamma * c.trace_lambda
             self.trace_Q *= 1.0 - s
             self.trace_Q[action] += s
-            self.Q += lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
+            moved_q = self.Q + lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
+            if not np.isfinite(moved_q).all():
+                raise Diverged("the update of Q is non-finite")
+            self.Q[:] = moved_q
         else:
-            self.Q[action] += lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+            step_q = lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+            if not np.isfinite(step_q).all() or not np.isfinite(self.Q[action] + step_q).all():
+                raise Diverged("the update of Q is non-finite")
+            self.Q[action] += step_q
         self._update_W(lr_w * row_coefficient, I)
 
     def _update_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> None:
@@ -488,6 +501,8 @@ class DockingAgent:
         moved = old + np.outer(row_coefficient[rows], I)
         np.maximum(moved, 0.0, out=moved)
         norms = np.sqrt(np.einsum("ij,ij->i", moved, moved))
+        if not (np.isfinite(norms).all() and np.isfinite(moved).all()):  # inf / inf would be NaN in W
+            raise Diverged("the update of W is non-finite")
         dead = norms == 0.0  # rectification zeroed the whole row: keep the old one
         if dead.any():
             moved[dead], norms[dead] = old[dead], 1.0

@@ -15,8 +15,9 @@ The header always carries `schema` (1), `seq` (per-publisher counter), `stamp` (
 the C-order little-endian array), `png`/`jpeg` (body is the encoded image) or `json` (no body,
 the array is in `values`). Motor and event frames are header-only.
 
-Decoding never raises anything but `Rejected`, whose `reason` is one of `REASONS`; services count
-rejections per reason and robot and never pass a rejected message on.
+Decoding never raises anything but `Rejected`, whose `reason` is one of `REASONS` (a failure
+nobody foresaw, e.g. inside OpenCV, becomes `decode_error`); services count rejections per reason
+and robot and never pass a rejected message on.
 
 A task kind's contract (`Contract`: its `StreamSpec`s, `MotorSpec`, reward range and event info
 fields) is data of this module too, so that a robot written against docs/protocol.md, the agent
@@ -25,11 +26,12 @@ that validates its messages and the generated tables of that document agree by c
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -41,6 +43,7 @@ REASONS = (
     "bad_json",
     "bad_header",
     "bad_version",
+    "bad_robot_id",
     "unknown_robot",
     "unknown_stream",
     "bad_encoding",
@@ -49,6 +52,9 @@ REASONS = (
     "non_finite",
     "bad_values",
     "bad_reward",
+    "stale_seq",
+    "stale_episode",
+    "decode_error",
     "bad_command",
 )
 DTYPES = ("uint8", "int32", "int64", "float32", "float64")
@@ -172,6 +178,8 @@ def split_frame(payload: bytes, max_bytes: int) -> tuple[dict[str, Any], bytes]:
         header = json.loads(line, parse_constant=_refuse_constant)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Rejected("bad_json", f"header is not JSON: {exc}") from None
+    except RecursionError:  # e.g. [[[[...]]]] 100,000 deep: the parser gives up, so do we
+        raise Rejected("bad_json", "header is nested too deeply") from None
     if not isinstance(header, dict):
         raise Rejected("bad_json", "header is not a JSON object")
     if header.get("schema") != SCHEMA:
@@ -180,6 +188,24 @@ def split_frame(payload: bytes, max_bytes: int) -> tuple[dict[str, Any], bytes]:
         if not isinstance(header.get(name), kind) or isinstance(header.get(name), bool):
             raise Rejected("bad_header", f"field {name!r} missing or not {getattr(kind, '__name__', 'number')}")
     return header, body
+
+
+def _decoder(decode: Callable[..., Any]) -> Callable[..., Any]:
+    """Make `decode` raise nothing but Rejected: a robot's bytes must never reach a service's
+    exception handler, which would log a traceback per message (100 junk frames, 2,000 lines)."""
+
+    @functools.wraps(decode)
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return decode(*args, **kwargs)
+        except Rejected:
+            raise
+        except RecursionError:
+            raise Rejected("bad_json", "nested too deeply") from None
+        except Exception as exc:  # noqa: BLE001 - anything else is still the message's fault
+            raise Rejected("decode_error", f"{type(exc).__name__}: {exc}") from None
+
+    return guarded
 
 
 def _refuse_constant(name: str) -> Any:
@@ -249,6 +275,7 @@ def encode_sensor(
     raise ValueError(f"encoding {encoding!r} is not one of {ENCODINGS}")
 
 
+@_decoder
 def decode_sensor(payload: bytes, *, robot: str, stream: str, max_bytes: int) -> SensorSample:
     """Decode a sensor frame received on sensor_key(robot, stream). Raises Rejected."""
     header, body = split_frame(payload, max_bytes)
@@ -287,12 +314,35 @@ def decode_sensor(payload: bytes, *, robot: str, stream: str, max_bytes: int) ->
     return SensorSample(robot, stream, episode, step, array, header["seq"], float(header["stamp"]))
 
 
-def _decode_image(body: bytes, dtype: str, shape: list[int]) -> np.ndarray:
+def _cv2() -> Any:
+    """OpenCV, with its own stderr logging off: it would print two lines per undecodable image,
+    beside the one warning per reason and robot that the services log."""
     import cv2
+
+    global _CV2_QUIET
+    if not _CV2_QUIET:
+        try:
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        except AttributeError:  # builds without the logging module
+            pass
+        _CV2_QUIET = True
+    return cv2
+
+
+_CV2_QUIET = False
+
+
+def _decode_image(body: bytes, dtype: str, shape: list[int]) -> np.ndarray:
+    cv2 = _cv2()
 
     if dtype != "uint8" or len(shape) not in (2, 3):
         raise Rejected("bad_encoding", "png/jpeg frames must be uint8 (H,W) or (H,W,3)")
-    image = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
+    if not body:  # cv2.imdecode raises cv2.error on an empty buffer instead of returning None
+        raise Rejected("bad_encoding", "png/jpeg frame without a body")
+    try:
+        image = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise Rejected("bad_encoding", f"body is not a decodable image: {str(exc).strip()[:200]}") from None
     if image is None:
         raise Rejected("bad_encoding", "body is not a decodable image")
     if image.ndim == 3:
@@ -323,6 +373,7 @@ def encode_motor(robot: str, *, seq: int, episode: int, step: int, task: str, bo
 _MOTOR_HEADER = {"schema", "seq", "stamp", "robot", "task", "episode", "step"}
 
 
+@_decoder
 def decode_motor(payload: bytes, *, robot: str, max_bytes: int) -> MotorCommand:
     header, _ = split_frame(payload, max_bytes)
     if header["robot"] != robot:
@@ -360,26 +411,40 @@ def encode_event(event: Event, *, seq: int) -> bytes:
     return _frame(header)
 
 
+@_decoder
 def decode_event(payload: bytes, *, robot: str, max_bytes: int) -> Event:
     header, _ = split_frame(payload, max_bytes)
     if header["robot"] != robot:
         raise Rejected("bad_header", "robot in the header differs from the key")
-    if header.get("type") not in EVENT_TYPES:
-        raise Rejected("bad_header", f"event type {header.get('type')!r} is not one of {EVENT_TYPES}")
+    kind = header.get("type")
+    if kind not in EVENT_TYPES:
+        raise Rejected("bad_header", f"event type {kind!r} is not one of {EVENT_TYPES}")
+    episode, step = _int_field(header, "episode"), _int_field(header, "step")
+    if kind == "episode_start" and step != 0:
+        raise Rejected("bad_header", f"episode_start must be at step 0, got step {step}")
+    if kind == "step" and "reward" not in header:  # a step's outcome without its reward: learn nothing
+        raise Rejected("bad_header", "field 'reward' is required on step events")
     reward = header.get("reward", 0.0)
-    if not isinstance(reward, (int, float)) or isinstance(reward, bool) or not math.isfinite(reward):
-        raise Rejected("bad_header", "reward is not a finite number")
+    if not isinstance(reward, (int, float)) or isinstance(reward, bool):
+        raise Rejected("bad_header", "reward is not a number")
+    try:
+        reward = float(reward)
+    except OverflowError:  # an integer of 400 digits is valid JSON too
+        reward = math.inf
+    if not math.isfinite(reward):  # 1e999 is valid JSON and parses to inf
+        raise Rejected("bad_reward", f"reward {reward!r} is not finite")
     flags = [header.get(name, False) for name in ("terminated", "truncated")]
     if not all(isinstance(flag, bool) for flag in flags):
         raise Rejected("bad_header", "terminated/truncated must be booleans")
     info = header.get("info", {})
     if not isinstance(info, dict):
         raise Rejected("bad_header", "info must be an object")
+    if not isinstance(info.get("success", False), bool):  # bool("no") would read as a success
+        raise Rejected("bad_header", "info.success must be a boolean")
     evaluation = header.get("evaluation", False)
     if not isinstance(evaluation, bool):
         raise Rejected("bad_header", "evaluation must be a boolean")
-    return Event(robot, header["type"], _int_field(header, "episode"), _int_field(header, "step"),
-                 float(reward), flags[0], flags[1], info, header["seq"], evaluation)
+    return Event(robot, kind, episode, step, reward, flags[0], flags[1], info, header["seq"], evaluation)
 
 
 # --- contracts: what a task kind's robot and agent send each other ------------------------------

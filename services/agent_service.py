@@ -33,6 +33,7 @@ from services.tasks.agent_runtime import Task
 from services.tasks.presets import UnknownPreset, resolve_settings
 
 log = logging.getLogger("enact.agent")
+INVALID_ROBOT = "_invalid"  # the robot label of drops whose key names no valid robot id
 
 
 def recorded_settings(kind, record: dict[str, Any]) -> dict[str, Any]:
@@ -96,7 +97,7 @@ class AgentService:
                 for task in list(self.tasks.values()):
                     try:
                         written.append(self._write_checkpoint(task))
-                    except OSError as exc:
+                    except (OSError, CheckpointError) as exc:
                         log.error("checkpoint of task %s failed: %s", task.id, exc)
             self._running = False
             done.set()
@@ -134,24 +135,35 @@ class AgentService:
                     try:
                         self._write_checkpoint(task, reason="autosave")
                         self.store.prune(task.id, self.settings.keep_autosaves)
-                    except OSError as exc:  # a full disk must not stop learning; say so loudly
+                    except (OSError, CheckpointError) as exc:  # a full disk must not stop learning; say so loudly
                         log.error("autosave of task %s failed: %s", task.id, exc)
 
     def _robot_of(self, key: str) -> str:
         parts = key.split("/")  # enact/v1/robots/<robot>/...
         return parts[3] if len(parts) > 3 else ""
 
-    def _on_sensor(self, key: str, payload: bytes, _kind: Any) -> None:
-        robot, stream = self._robot_of(key), wire.last_chunk(key)
+    def _task_of(self, robot: str) -> Task | None:
+        """The robot's task; None, with the drop counted, for an invalid id or a robot without one."""
+        if not wire.valid_id(robot):  # a made-up key chunk: one label for all, so /metrics stays bounded
+            self.drops.drop("bad_robot_id", INVALID_ROBOT, f"{robot[:80]!r} is not a valid robot id")
+            return None
         task = self.by_robot.get(robot)
         if task is None:
-            return self.drops.drop("unknown_robot", robot, f"no task on agent {self.agent_id} for this robot")
+            self.drops.drop("unknown_robot", robot, f"no task on agent {self.agent_id} for this robot")
+        return task
+
+    def _on_sensor(self, key: str, payload: bytes, _kind: Any) -> None:
+        robot, stream = self._robot_of(key), wire.last_chunk(key)
+        task = self._task_of(robot)
+        if task is None:
+            return
         try:
             sample = wire.decode_sensor(payload, robot=robot, stream=stream, max_bytes=self.settings.max_payload_bytes)
             spec = task.kind.contract.stream(stream)
             if spec is None:
                 raise Rejected("unknown_stream", f"{task.kind.name} tasks read "
                                                  f"{[s.name for s in task.kind.contract.streams]}")
+            task.check_seq(stream, sample.seq)  # after unknown_stream: only the kind's keys are remembered
             spec.check(sample.array)
             motor = task.offer_sensor(sample)
         except Rejected as exc:
@@ -162,11 +174,12 @@ class AgentService:
 
     def _on_event(self, key: str, payload: bytes, _kind: Any) -> None:
         robot = self._robot_of(key)
-        task = self.by_robot.get(robot)
+        task = self._task_of(robot)
         if task is None:
-            return self.drops.drop("unknown_robot", robot, f"no task on agent {self.agent_id} for this robot")
+            return
         try:
             event = wire.decode_event(payload, robot=robot, max_bytes=self.settings.max_payload_bytes)
+            task.check_seq("events", event.seq, episode_start=event.type == "episode_start")
             motor = task.offer_event(event)
         except Rejected as exc:
             return self._drop(task, exc)
@@ -182,7 +195,7 @@ class AgentService:
             task.trained = False
             try:
                 self._write_checkpoint(task, reason="trained")
-            except OSError as exc:
+            except (OSError, CheckpointError) as exc:
                 log.error("checkpoint of trained task %s failed: %s", task.id, exc)
         if motor is None:
             return
@@ -320,6 +333,9 @@ class AgentService:
         return status
 
     def _write_checkpoint(self, task: Task, reason: str = "request") -> dict[str, Any]:
+        # Non-finite weights are never written: a task found so diverges here, with its last good
+        # weights restored, and those are written (the store refuses NaN as a last resort).
+        task.check_finite()
         meta = {"kind": task.kind.name, "robot_id": task.robot_id, "preset": task.preset,
                 "settings": task.settings.model_dump(mode="json"), "seed": task.seed,
                 "step": task.counts["steps"], "episodes": task.counts["episodes"], "metrics": task.metrics(),

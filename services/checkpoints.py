@@ -6,7 +6,8 @@ Layout under the checkpoint directory, one pair per checkpoint:
     <id>.json          {"id", "task_id", "kind", "robot_id", "preset", "settings", "seed", "step",
                         "episodes", "metrics", "hyperparameters", "learning", "created", "sha256"}
 
-Each file is written to a temporary name, fsynced, then renamed; the JSON goes last and names the
+Arrays with NaN or inf are refused (CheckpointError): a checkpoint is always something safe to
+resume from. Each file is written to a temporary name, fsynced, then renamed; the JSON goes last and names the
 SHA-256 of the arrays, so a checkpoint is listed only once both halves are complete and a torn or
 corrupted weights file is refused on restore rather than loaded.
 """
@@ -55,6 +56,9 @@ class CheckpointStore:
         self.directory = Path(self.directory)
 
     def save(self, task_id: str, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> dict[str, Any]:
+        bad = sorted(k for k, v in arrays.items() if np.asarray(v).dtype.kind in "fc" and not np.isfinite(v).all())
+        if bad:  # a NaN checkpoint would poison every task restored or resumed from it
+            raise CheckpointError(f"task {task_id}: arrays {bad} are not finite; non-finite weights are never checkpointed")
         self.directory.mkdir(parents=True, exist_ok=True)
         stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
         base = f"{task_id}-{stamp}-s{int(meta.get('step', 0))}"

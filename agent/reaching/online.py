@@ -117,5 +117,9 @@ class ReachingAgent:
             tensor[0] = torch.from_numpy(np.array(state[name]))
         self._pending = pending.astype(np.int64).copy()
 
+    def weights_finite(self) -> bool:
+        """Every weight and adaptive rate is finite (checked after every learning step)."""
+        return all(bool(torch.isfinite(tensor).all()) for tensor in self._tensors().values())
+
     def hyperparameters(self) -> dict[str, Any]:
         return self.config.model_dump()

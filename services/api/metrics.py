@@ -41,6 +41,8 @@ def render_metrics(control: ControlPlane) -> str:
     lines += _family("enact_task_successes_total", "counter", "Successful episodes per task", per_task("successes"))
     lines += _family("enact_task_truncated_episodes_total", "counter", "Episodes ended by time limit or robot loss",
                      per_task("truncated_episodes"))
+    lines += _family("enact_task_failed_episodes_total", "counter", "Episodes terminated without success",
+                     per_task("failed_episodes"))
     lines += _family("enact_task_training_success_rate", "gauge",
                      "Success share of the last 100 training episodes (exploring training policy)",
                      per_task("training_success_rate"))
@@ -50,6 +52,8 @@ def render_metrics(control: ControlPlane) -> str:
                       if t["greedy_success_rate"] is not None])
     lines += _family("enact_task_learning", "gauge", "1 while learning is on",
                      [({"task": t["id"]}, 1 if t["state"] == "learning" else 0) for _, t in tasks])
+    lines += _family("enact_task_diverged", "gauge", "1 once a non-finite value stopped learning (last good "
+                     "weights restored)", [({"task": t["id"]}, 1 if t["state"] == "diverged" else 0) for _, t in tasks])
     lines += _family("enact_http_requests_total", "counter", "HTTP requests by route and status",
                      [({"method": m, "route": r, "status": s}, n) for (m, r, s), n in sorted(control.http_requests.items())])
     return "\n".join(lines) + "\n"

@@ -64,7 +64,7 @@ class TaskStatus(BaseModel):
     preset_entry: str | None = None
     settings: dict[str, Any]
     seed: int
-    state: Literal["learning", "stopped"]
+    state: Literal["learning", "stopped", "diverged"]  # diverged: learning stopped on a non-finite value
     robot_alive: bool
     steps: int
     episodes: int

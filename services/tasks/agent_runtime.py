@@ -14,6 +14,25 @@ Episodes are of three kinds, and counted apart:
   greedy success rate is measured on the last `greedy_window` of them;
 * training episodes, all others: the training success rate is measured on the last 100. With the
   settings' `train_episodes`, learning turns off after that many (`trained`).
+Every finished episode is one of three outcomes, counted apart: a success (`info.success`, or a
+terminated step with a positive reward), a failure (terminated without success) or a truncation
+(time limit, a reset without an ending, a lost robot, a divergence).
+
+A terminal step needs no sensor samples: if they have not come by the time its episode_end or the
+next episode_start arrives, the step is learned from its event alone (the last observation stands
+in for the final one, whose value a terminated step never uses).
+
+Learning cannot be poisoned for good. The kind's contract bounds rewards (`bad_reward`); behind
+that, a learner that meets a non-finite prediction error, update or weight (`agent.base.Diverged`,
+or its `weights_finite()` after a learning step, or its state at an episode's end) stops learning:
+the task turns `diverged`, its weights go back to the copy taken at the last finite episode end
+(or at creation or restore), and it drives the robot on with them and its test policy. `resume`
+turns learning back on from there.
+
+After the robot's liveliness token vanished mid-episode, the rest of that episode is stale: its
+steps are dropped (`stale_episode`) until the next episode_start. Sequence numbers must grow per
+key (`stale_seq`); an episode_start is never stale and forgets the robot's counters, since a
+robot that restarts counts from 1 again and begins with one.
 The agent service and the in-process experiments drive the same `Task`.
 """
 
@@ -27,6 +46,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
+from agent.base import Diverged, StateDict, state_finite
 from clients.wire import Event, Rejected, SensorSample
 from services.tasks.kind import AgentSide, TaskKind
 
@@ -34,7 +54,7 @@ _MAX_PENDING = 8  # partial steps kept while waiting for their other halves
 EPISODE_LOG = 20_000  # finished episodes kept for GET /tasks/{id}/episodes
 TRAINING_WINDOW = 100  # training episodes behind training_success_rate
 COUNTERS = ("steps", "episodes", "successes", "training_episodes", "training_successes", "evaluation_episodes",
-            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes")
+            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes", "failed_episodes", "divergences")
 
 
 @dataclass
@@ -68,14 +88,20 @@ class Task:
     episode_return: float = 0.0
     episode_steps: int = 0
     episode_start: Any = None  # what the robot reported at the episode's start (info.pose, if any)
+    divergence: dict[str, Any] | None = None  # why and where learning stopped; None: it did not
     _pending: dict[tuple[int, int], _Pending] = field(default_factory=dict)
     _last_key: tuple[int, int] | None = None
     _last_motor: dict[str, Any] | None = None
+    _last_obs: np.ndarray | None = None  # stands in for the final observation of a terminal step without samples
+    _good: StateDict | None = None  # the learner's last finite state, restored when it diverges
+    _lost_episode: int | None = None  # declared lost with the robot: its late steps are stale
+    _seqs: dict[str, int] = field(default_factory=dict)  # key -> the last seq accepted on it
 
     def __post_init__(self) -> None:
         window = int(getattr(self.settings, "eval_episodes", 20))
         self.recent_greedy = deque(self.recent_greedy, maxlen=max(1, window))
         self.side.learner.learning = self.learning_on
+        self._keep_good()
 
     @property
     def learner(self):
@@ -83,16 +109,57 @@ class Task:
 
     # --- message intake --------------------------------------------------------------------
 
+    def check_seq(self, key: str, seq: int, episode_start: bool = False) -> None:
+        """Rejected (stale_seq) unless `seq` is above the last one accepted on `key`. Gaps are fine
+        (a message may be lost); an episode_start is never stale and forgets every key's counter."""
+        last = self._seqs.get(key)
+        if last is not None and seq <= last:
+            if not episode_start:
+                raise Rejected("stale_seq", f"seq {seq} on {key} is not above the last one, {last}")
+            self._seqs.clear()  # the robot restarted its counter
+        self._seqs[key] = seq
+
     def offer_event(self, event: Event) -> dict[str, Any] | None:
-        """Raises Rejected (bad_reward) or ValueError (the step's values do not fit; nothing learned)."""
+        """Raises Rejected (bad_reward, stale_episode) or ValueError (the step's values do not fit;
+        nothing learned)."""
+        self._check_stale(event.episode, event.step, event)
         if event.type == "episode_end":
-            return None  # bookkeeping already happened on the terminal step
+            self._learn_terminal_alone(event.episode)
+            return None  # the rest of the bookkeeping happened on the terminal step
+        if event.type == "episode_start":
+            self._learn_terminal_alone(self.episode)
         if event.type == "step":
             self.kind.contract.check_reward(event.reward)
         return self._offer((event.episode, event.step), event=event)
 
     def offer_sensor(self, sample: SensorSample) -> dict[str, Any] | None:
+        self._check_stale(sample.episode, sample.step, None)
         return self._offer((sample.episode, sample.step), sample=sample)
+
+    def _check_stale(self, episode: int, step: int, event: Event | None) -> None:
+        if self._lost_episode is None:
+            return
+        if event is not None and event.type == "episode_start":
+            self._lost_episode = None  # the robot has moved on
+        elif episode == self._lost_episode and (event is not None or step > 0):
+            # (samples of step 0 may belong to a restart of the same episode and wait for its start)
+            raise Rejected("stale_episode", f"episode {episode} was declared lost with the robot's liveliness; "
+                                            "start a new episode")
+
+    def _learn_terminal_alone(self, episode: int) -> None:
+        """The open episode's terminal step is here without all its samples, and none will come
+        (its episode_end or the next episode_start is here): learn it from the event alone."""
+        if not self.episode_open or episode != self.episode or self._last_obs is None:
+            return
+        for key in sorted(self._pending):
+            pending = self._pending[key]
+            ev = pending.event
+            if key[0] == episode and ev is not None and ev.type == "step" and (ev.terminated or ev.truncated) \
+                    and (self._last_key is None or key > self._last_key):
+                del self._pending[key]
+                self._step(ev, obs=self._last_obs)
+                self._last_key, self._last_motor = key, None
+                return
 
     def _offer(self, key: tuple[int, int], event: Event | None = None,
                sample: SensorSample | None = None) -> dict[str, Any] | None:
@@ -116,14 +183,19 @@ class Task:
         del self._pending[key]
         for older in [k for k in self._pending if k < key]:
             del self._pending[older]
-        motor = self._step(pending.event, pending.samples)  # ValueError: the step is not taken
+        motor = self._step(pending.event, self.side.observation(pending.samples))  # ValueError: not taken
         self._last_key, self._last_motor = key, motor
         return motor
 
     # --- learning --------------------------------------------------------------------------
 
-    def _step(self, event: Event, samples: dict[str, np.ndarray]) -> dict[str, Any] | None:
-        obs = self.side.observation(samples)
+    def _step(self, event: Event, obs: np.ndarray) -> dict[str, Any] | None:
+        try:
+            return self._advance(event, obs)
+        except Diverged as exc:
+            return self._diverge(str(exc), event, obs)
+
+    def _advance(self, event: Event, obs: np.ndarray) -> dict[str, Any] | None:
         learner = self.side.learner
         done = event.terminated or event.truncated
         starts = event.type == "episode_start" or not self.episode_open or event.episode != self.episode
@@ -137,11 +209,13 @@ class Task:
             learner.learning = self.learning_on and not evaluation
             warmup = bool(getattr(learner, "warming_up", False)) and learner.learning
             action = learner.begin_episode(obs)
+            self._check_weights()
             self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
             self.episode_start = event.info.get("pose")
             self.episode_kind = "evaluation" if evaluation else "warmup" if warmup else "training"
         else:
             action = learner.step(event.reward, obs, event.terminated, event.truncated)
+            self._check_weights()
             self.counts["steps"] += 1
             self.episode_steps += 1
             self.episode_return += event.reward
@@ -150,19 +224,67 @@ class Task:
                 success = bool(event.info.get("success", event.terminated and event.reward > 0))
                 self._end_episode(success=success, truncated=event.truncated and not event.terminated)
                 return None
+        self._last_obs = obs
         if action is None:
             return None
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
 
-    def _end_episode(self, success: bool, truncated: bool) -> None:
+    def _check_weights(self) -> None:
+        """After a learning call: Diverged if the learner's weights are no longer finite. Only
+        learners with a cheap `weights_finite()` are checked per step; the others at episode ends."""
+        check = getattr(self.side.learner, "weights_finite", None)
+        if self.side.learner.learning and callable(check) and not check():
+            raise Diverged("the learner's weights are not finite after an update")
+
+    def _keep_good(self) -> None:
+        """Keep a copy of the learner's state as the one to restore; Diverged if it is not finite."""
+        state = self.side.learner.state_dict()
+        if not state_finite(state):
+            raise Diverged("the learner's state is not finite at the end of an episode")
+        self._good = state
+
+    def check_finite(self) -> bool:
+        """Before a checkpoint: True if the learner is finite; else it diverges here (restored)."""
+        if state_finite(self.side.learner.state_dict()):
+            return True
+        self._diverge("the learner's state is not finite (found before a checkpoint)", None, None)
+        return False
+
+    def _diverge(self, why: str, event: Event | None, obs: np.ndarray | None) -> dict[str, Any] | None:
+        """Stop learning, restore the last finite weights, and drive the rest of the robot's episode
+        with them and the test policy (its outcome counts as an evaluation episode)."""
+        learner = self.side.learner
+        self.divergence = {"reason": why, "episode": None if event is None else event.episode,
+                           "step": None if event is None else event.step, "steps": self.counts["steps"],
+                           "at": time.time()}
+        self.counts["divergences"] += 1
+        self.learning_on = False
+        learner.learning = False
+        if self._good is not None:
+            learner.load_state_dict(self._good)  # also drops the learner's pending transition
+        if self.episode_open:  # the poisoned transition ends this episode's learning: a truncation
+            self._end_episode(success=False, truncated=True, keep=False)
+        if event is None or obs is None or event.terminated or event.truncated:
+            return None
+        action = learner.begin_episode(obs)
+        self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
+        self.episode_start, self.episode_kind = event.info.get("pose"), "evaluation"
+        self._last_obs = obs
+        return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
+
+    def _end_episode(self, success: bool, truncated: bool, keep: bool = True) -> None:
+        """Book a finished episode; with `keep`, its end is the learner's new last good state."""
         self.episode_open = False
+        truncated = truncated and not success  # the three outcomes are counted apart
         c = self.counts
         c["episodes"] += 1
         c["successes"] += int(success)
         c["truncated_episodes"] += int(truncated)
+        c["failed_episodes"] += int(not success and not truncated)
         c[f"{self.episode_kind}_episodes"] += 1
+        outcome = "success" if success else "truncated" if truncated else "failed"
         self.episode_log.append({"index": c["episodes"] - 1, "kind": self.episode_kind, "success": bool(success),
-                                 "truncated": bool(truncated), "steps": self.episode_steps,
+                                 "truncated": bool(truncated), "outcome": outcome, "steps": self.episode_steps,
                                  "return": self.episode_return, "start": self.episode_start})
         if self.episode_kind == "training":
             c["training_successes"] += int(success)
@@ -176,10 +298,15 @@ class Task:
             self.recent_greedy.append(bool(success))
             self.greedy_history.append((c["episodes"], sum(self.recent_greedy) / len(self.recent_greedy)))
         self.side.learner.learning = self.learning_on
+        if keep:
+            self._keep_good()  # Diverged if not finite: the caller's _step restores the previous copy
 
     def set_learning(self, on: bool) -> None:
-        """The operator's switch; an episode in progress goes on with its own policy."""
+        """The operator's switch; an episode in progress goes on with its own policy. Resuming a
+        diverged task learns again from its restored weights."""
         self.learning_on = bool(on)
+        if on:
+            self.divergence = None
         if not self.episode_open:
             self.side.learner.learning = self.learning_on
         elif not on:
@@ -190,14 +317,21 @@ class Task:
         if self.episode_open:
             self.side.learner.abort_episode()
             self.counts["lost_episodes"] += 1
-            self._end_episode(success=False, truncated=True)
+            self._lost_episode = self.episode
+            try:
+                self._end_episode(success=False, truncated=True)
+            except Diverged as exc:
+                self._diverge(str(exc), None, None)
         self._pending.clear()
         self._last_key = None
+        self._seqs.clear()  # a new session of the robot counts from 1 again
 
     def robot_returned(self) -> None:
-        """The robot's liveliness token is back: whatever it sends next starts afresh."""
+        """The robot's liveliness token is back: whatever it sends next starts afresh (but the rest
+        of an episode declared lost stays stale)."""
         self._pending.clear()
         self._last_key = None
+        self._seqs.clear()
 
     def restored_from(self, record: dict[str, Any], counters: bool = False) -> None:
         """A checkpoint was loaded into the learner; with `counters`, its counts carry on too."""
@@ -206,6 +340,11 @@ class Task:
             self.side.learner.abort_episode()
             self.episode_open = False
         self._last_key = None
+        self.divergence = None
+        try:
+            self._keep_good()
+        except Diverged:  # a learner whose load_state_dict let NaN through: keep the older copy
+            self._diverge("the restored state is not finite", None, None)
         if counters:
             metrics = record.get("metrics", {})
             for name in COUNTERS:
@@ -233,7 +372,8 @@ class Task:
             "id": self.id, "kind": self.kind.name, "robot_id": self.robot_id,
             "preset": self.preset.get("name"), "preset_entry": self.preset.get("entry"),
             "settings": self.settings.model_dump(mode="json"), "seed": self.seed,
-            "state": "learning" if self.learning_on else "stopped",
+            "state": "diverged" if self.divergence is not None else "learning" if self.learning_on else "stopped",
+            "divergence": self.divergence,
             "robot_alive": robot_alive, "created": self.created, "last_step_at": self.last_step_at,
             "restored_from": self.restored, "dropped": dict(drops),
             "greedy_history": [list(point) for point in self.greedy_history][-50:], **self.metrics(),
