@@ -64,6 +64,7 @@ class FakeRobot:
         self.step += 1
         if self.step >= EPISODE_STEPS:  # the agent gets a truncation at the time limit, like the sim's
             event = wire.Event(self.robot, "step", self.episode, self.step, 0.0, False, True)
+            self.seq += 1  # every message gets a fresh seq, or the agent drops it as stale_seq
             self.events.put(wire.encode_event(event, seq=self.seq))
             self.camera.put(wire.encode_sensor(self.robot, "camera", self.frame, seq=self.seq,
                                                episode=self.episode, step=self.step))

@@ -70,6 +70,8 @@ class ReachingAgent:
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward!r}")
+        if not (terminated or truncated):
+            self.cells_of(obs)  # a bad next observation (ValueError) must refuse the step before it is learned
         if self.learning:
             hand, obj, action = (torch.tensor([int(v)]) for v in self._pending)
             with torch.no_grad():
