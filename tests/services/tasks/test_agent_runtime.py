@@ -238,3 +238,103 @@ def test_restoring_with_counters_carries_every_count_on():
     other = make_task()
     other.restored_from(record)
     assert other.counts["episodes"] == 0
+
+
+def feed(task: Task, *parts) -> list:
+    return [task.offer_sensor(p) if isinstance(p, SensorSample) else task.offer_event(p) for p in parts]
+
+
+def test_a_terminal_step_without_samples_is_learned_from_its_event_alone():
+    task = make_task()
+    feed(task, event("episode_start", 0, 0), sample("a", 0, 0, 1.0), sample("b", 0, 0, 2.0))
+    # the robot sends the terminal step's event and no camera: its episode_end says none will come
+    feed(task, event("step", 0, 1, reward=-1.0, terminated=True), event("episode_end", 0, 1, reward=-1.0,
+                                                                         terminated=True))
+    assert task.learner.calls[-1] == ("step", -1.0, 3.0, True, False)  # the last observation stands in
+    assert (task.counts["steps"], task.counts["failed_episodes"], task.counts["truncated_episodes"]) == (1, 1, 0)
+    # and the same when the next episode_start is what shows it
+    feed(task, event("step", 1, 0), event("episode_start", 1, 0), sample("a", 1, 0), sample("b", 1, 0))
+    feed(task, event("step", 1, 1, reward=1.0, terminated=True, success=True), event("episode_start", 2, 0))
+    assert task.counts["successes"] == 1 and task.counts["steps"] == 2
+    late = feed(task, sample("a", 1, 1), sample("b", 1, 1))  # its samples after all: not learned twice
+    assert late == [None, None] and task.counts["steps"] == 2
+
+
+def test_successful_failed_and_truncated_endings_are_counted_apart():
+    task = make_task()
+    play(task, 0, success=True)
+    play(task, 1, success=False)  # terminated without success
+    feed(task, event("episode_start", 2, 0), sample("a", 2, 0), sample("b", 2, 0),
+         event("step", 2, 1, truncated=True), sample("a", 2, 1), sample("b", 2, 1))
+    c = task.counts
+    assert (c["successes"], c["failed_episodes"], c["truncated_episodes"], c["episodes"]) == (1, 1, 1, 3)
+    assert [e["outcome"] for e in task.episodes()] == ["success", "failed", "truncated"]
+
+
+def test_steps_of_an_episode_declared_lost_are_stale_until_the_next_episode_start():
+    task = make_task()
+    feed(task, event("episode_start", 3, 0), sample("a", 3, 0), sample("b", 3, 0))
+    task.robot_lost()
+    task.robot_returned()  # the robot froze past its lease and came back: its episode is over for us
+    for part in (event("step", 3, 1, reward=1.0, terminated=True), sample("a", 3, 1),
+                 event("episode_end", 3, 1)):
+        with pytest.raises(Rejected) as info:
+            feed(task, part)
+        assert info.value.reason == "stale_episode"
+    assert task.counts["episodes"] == 1 and task.counts["lost_episodes"] == 1, "counted once, as lost"
+    assert feed(task, event("episode_start", 4, 0), sample("a", 4, 0), sample("b", 4, 0))[-1] is not None
+    feed(task, event("step", 4, 1, reward=1.0, terminated=True, success=True), sample("a", 4, 1), sample("b", 4, 1))
+    assert task.counts["successes"] == 1
+
+
+def test_seq_must_grow_per_key_except_at_an_episode_start():
+    task = make_task()
+    task.check_seq("events", 5)
+    task.check_seq("a", 3)  # another key has its own counter
+    for key, seq in (("events", 5), ("events", 4), ("a", 3)):
+        with pytest.raises(Rejected) as info:
+            task.check_seq(key, seq)
+        assert info.value.reason == "stale_seq"
+    task.check_seq("events", 9)  # gaps are fine
+    task.check_seq("events", 1, episode_start=True)  # a restarted robot
+    task.check_seq("a", 1)  # its other keys start over too
+
+
+class ArrayLearner(RecordingLearner):
+    """A learner with weights that a step can poison: it adds the reward to w, and a reward of -1
+    (in range: the contract cannot catch it) overflows them, as a runaway update would."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.w = np.zeros(2)
+
+    def step(self, reward, obs, terminated, truncated):
+        if self.learning:
+            self.w = self.w * np.inf if reward == -1.0 else self.w + reward
+        return super().step(reward, obs, terminated, truncated)
+
+    def weights_finite(self):
+        return bool(np.isfinite(self.w).all())
+
+    def state_dict(self):
+        return {"w": self.w.copy()}
+
+    def load_state_dict(self, state):
+        self.w = np.asarray(state["w"]).copy()
+
+
+def test_a_non_finite_weight_stops_learning_restores_the_last_good_ones_and_keeps_acting():
+    task = Task("t", KIND, "r", ToySettings(), 0, AgentSide(ArrayLearner(), add, CONTRACT.motor))
+    play(task, 0, success=True)  # w = [1, 1]: the last good state
+    feed(task, event("episode_start", 1, 0), sample("a", 1, 0), sample("b", 1, 0))
+    motor = feed(task, event("step", 1, 1, reward=-1.0), sample("a", 1, 1), sample("b", 1, 1))[-1]
+    assert motor == {"episode": 1, "step": 1, "body": {"action": 1}}, "the robot is still driven"
+    np.testing.assert_array_equal(task.learner.w, [1.0, 1.0])
+    status = task.status({}, True)
+    assert status["state"] == "diverged" and status["divergences"] == 1 and not task.learner.learning
+    assert task.counts["truncated_episodes"] == 1  # the poisoned episode's learning part
+    feed(task, event("step", 1, 2, reward=1.0, terminated=True, success=True), sample("a", 1, 2), sample("b", 1, 2))
+    np.testing.assert_array_equal(task.learner.w, [1.0, 1.0])  # learning is off
+    assert task.counts["evaluation_episodes"] == 1  # the rest ran with the test policy
+    task.set_learning(True)
+    assert task.status({}, True)["state"] == "learning"
