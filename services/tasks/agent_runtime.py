@@ -183,9 +183,19 @@ class Task:
         del self._pending[key]
         for older in [k for k in self._pending if k < key]:
             del self._pending[older]
-        motor = self._step(pending.event, self.side.observation(pending.samples))  # ValueError: not taken
+        motor = self._step(pending.event, self._observe(pending.samples))  # ValueError: not taken
         self._last_key, self._last_motor = key, motor
         return motor
+
+    def _observe(self, samples: dict[str, np.ndarray]) -> np.ndarray:
+        """The learner's observation; any failure of the kind's preprocessing on what a robot sent
+        is the step's fault (ValueError: bad_values), not a bug to log with a traceback per step."""
+        try:
+            return self.side.observation(samples)
+        except ValueError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - e.g. cv2.error on an image no one foresaw
+            raise ValueError(f"the {self.kind.name} preprocessing refused the step: {type(exc).__name__}: {exc}") from None
 
     # --- learning --------------------------------------------------------------------------
 

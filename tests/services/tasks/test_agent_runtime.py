@@ -338,3 +338,15 @@ def test_a_non_finite_weight_stops_learning_restores_the_last_good_ones_and_keep
     assert task.counts["evaluation_episodes"] == 1  # the rest ran with the test policy
     task.set_learning(True)
     assert task.status({}, True)["state"] == "learning"
+
+
+def test_a_preprocessing_failure_is_the_steps_fault_not_a_crash():
+    def brittle(samples):
+        raise RuntimeError("an image no one foresaw")  # e.g. a cv2.error
+
+    task = make_task(observation=brittle)
+    task.offer_event(event("episode_start", 0, 0))
+    task.offer_sensor(sample("a", 0, 0))
+    with pytest.raises(ValueError, match="preprocessing refused"):  # the service counts it as bad_values
+        task.offer_sensor(sample("b", 0, 0))
+    assert task.learner.calls == []
