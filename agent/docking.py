@@ -473,22 +473,28 @@ class DockingAgent:
             # (gamma lambda) per step, so a reward reaches the far states of a 20-step walk within
             # one trial. Replacing traces, softened for the softmax state: the current state's
             # traces of every action are cleared in proportion to s before the chosen one is set.
-            self.trace_Q *= c.gamma * c.trace_lambda
-            self.trace_Q *= 1.0 - s
-            self.trace_Q[action] += s
-            moved_q = self.Q + lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
-            if not np.isfinite(moved_q).all():
-                raise Diverged("the update of Q is non-finite")
-            self.Q[:] = moved_q
+            trace = self.trace_Q * (c.gamma * c.trace_lambda)
+            trace *= 1.0 - s
+            trace[action] += s
+            new_Q = self.Q + lr_q * delta * trace  # Eq. 3.7 with the trace in place of a_i s_j
         else:
-            step_q = lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
-            if not np.isfinite(step_q).all() or not np.isfinite(self.Q[action] + step_q).all():
-                raise Diverged("the update of Q is non-finite")
-            self.Q[action] += step_q
-        self._update_W(lr_w * row_coefficient, I)
+            trace = None
+            new_Q = self.Q.copy()
+            new_Q[action] += lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+        rows, new_rows = self._moved_W(lr_w * row_coefficient, I)
+        # Everything is computed before anything is written, so a non-finite update leaves the
+        # weights as they were (the task then restores its last good copy and stops learning).
+        if not (np.isfinite(new_Q).all() and np.isfinite(new_rows).all()):
+            raise Diverged("the update of Q or W is non-finite")
+        if trace is not None:
+            self.trace_Q[:] = trace
+        self.Q[:] = new_Q
+        if rows.size:
+            self.W[rows] = new_rows
 
-    def _update_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> None:
-        """W += outer(row_coefficient, I), then rectify_normalize, touching only rows that move.
+    def _moved_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of W that move and their new values: W += outer(row_coefficient, I), then
+        rectify_normalize, touching only rows that move.
 
         Same result as `rectify_normalize(W + outer(...), fallback=W)`: with beta_s = 100 most
         s_j are ~1e-30, and a change below 1e-16 per weight is lost to float64 rounding of
@@ -496,7 +502,7 @@ class DockingAgent:
         """
         rows = np.flatnonzero(np.abs(row_coefficient) * I.max(initial=0.0) > 1e-16)
         if rows.size == 0:
-            return
+            return rows, self.W[:0]
         old = self.W[rows]
         moved = old + np.outer(row_coefficient[rows], I)
         np.maximum(moved, 0.0, out=moved)
@@ -506,4 +512,4 @@ class DockingAgent:
         dead = norms == 0.0  # rectification zeroed the whole row: keep the old one
         if dead.any():
             moved[dead], norms[dead] = old[dead], 1.0
-        self.W[rows] = moved / norms[:, None]
+        return rows, moved / norms[:, None]

@@ -121,7 +121,8 @@ class ReachingAgent:
 
     def weights_finite(self) -> bool:
         """Every weight and adaptive rate is finite (checked after every learning step)."""
-        return all(bool(torch.isfinite(tensor).all()) for tensor in self._tensors().values())
+        # through numpy views: a torch reduction costs ~15 us per small tensor, numpy's ~2 us
+        return all(bool(np.isfinite(tensor.numpy()).all()) for tensor in self._tensors().values())
 
     def hyperparameters(self) -> dict[str, Any]:
         return self.config.model_dump()

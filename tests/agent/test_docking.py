@@ -312,3 +312,25 @@ def test_normalize_input_makes_h_a_cosine_and_updates_use_the_unit_input():
     assert not np.allclose(raw.W, agent.W)
     # an all-black view stays zero instead of dividing by zero
     assert agent.begin_episode(np.zeros(10)) in range(4)
+
+
+@pytest.mark.parametrize("trace_lambda", [0.0, 0.8])
+def test_a_runaway_update_raises_diverged_and_leaves_every_weight_as_it_was(trace_lambda):
+    """A reward of 1e300 (past the contract's range) would make W's row norms overflow and W NaN;
+    the learner refuses the update before writing anything, so its weights stay finite."""
+    from agent.base import Diverged
+
+    agent = DockingAgent(DockingConfig(n_features=4, trace_lambda=trace_lambda), seed=1, n_inputs=10)
+    I = np.linspace(0.1, 1.0, 10)
+    agent.begin_episode(I)
+    agent.step(0.5, I, False, False)  # one ordinary update, so the traces are not zero
+    before = {k: v.copy() for k, v in agent.state_dict().items()}
+    with pytest.raises(Diverged):
+        for _ in range(50):
+            agent.step(1e300, I, False, False)
+            assert agent.weights_finite()
+    assert agent.weights_finite()
+    after = agent.state_dict()
+    if trace_lambda == 0.0:  # (with traces, updates before the overflow changed them, finitely)
+        for key in ("W", "Q", "trace_Q"):
+            np.testing.assert_array_equal(after[key], before[key], err_msg=key)
