@@ -10,8 +10,9 @@ Every message is one Zenoh sample whose payload is a *frame*:
 
     <JSON header, UTF-8, one line> [ b"\\n" <binary body> ]
 
-The header always carries `schema` (1), `seq` (per-publisher counter), `stamp` (UNIX seconds) and
-`robot`. Sensor frames describe their array with `dtype`, `shape` and `encoding`: `raw` (body is
+The header always carries `schema` (1), `seq` (the publisher's counter: it must grow from one
+message to the next on a key, or the agent drops the message as `stale_seq`), `stamp` (UNIX
+seconds) and `robot`. Sensor frames describe their array with `dtype`, `shape` and `encoding`: `raw` (body is
 the C-order little-endian array), `png`/`jpeg` (body is the encoded image) or `json` (no body,
 the array is in `values`). Motor and event frames are header-only.
 
@@ -155,7 +156,8 @@ class Rejected(Exception):
 
 @dataclass
 class Sequencer:
-    """Per-publisher sequence numbers."""
+    """Per-publisher sequence numbers: one Sequencer for all of a robot's keys keeps each key's
+    numbers growing, which is all the agent checks. `Sequencer(n)` starts after n."""
 
     next_seq: int = 0
 

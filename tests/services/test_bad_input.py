@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import queue
 
 import numpy as np
@@ -94,8 +95,9 @@ MORE_JUNK = [
 ]
 
 
-def test_every_bad_message_is_dropped_counted_and_harmless(stack, client, robot):
+def test_every_bad_message_is_dropped_counted_and_harmless(stack, client, robot, caplog):
     session, motor, task_id = robot
+    caplog.set_level(logging.WARNING)
     good_step(session, 0, 0)
     first = wire.decode_motor(motor.get(timeout=10), robot=ROBOT, max_bytes=1 << 20)
     assert (first.episode, first.step) == (0, 0) and 0 <= first.body["action"] < 4
@@ -116,6 +118,11 @@ def test_every_bad_message_is_dropped_counted_and_harmless(stack, client, robot)
     for reason in expected:
         assert state["dropped"][reason] == 1 + extra.get(reason, 0), (reason, state["dropped"])
     assert state["steps"] == 1, "no bad message counted as a learning step"
+    tracebacks = [r.getMessage() for r in caplog.records if r.exc_info]
+    assert not tracebacks, f"junk must be counted, not logged with a traceback: {tracebacks}"
+    drop_lines = [r.getMessage() for r in caplog.records if "dropped a message" in r.getMessage()]
+    for reason in BAD_MESSAGES:  # MORE_JUNK repeats reasons of the same robot: still one line each
+        assert sum(f": {reason} (" in line for line in drop_lines) == 1, (reason, drop_lines)
     metrics = client.get("/metrics").text
     for reason in BAD_MESSAGES:
         assert f'reason="{reason}"' in metrics, reason
