@@ -163,7 +163,7 @@ class AgentService:
             if spec is None:
                 raise Rejected("unknown_stream", f"{task.kind.name} tasks read "
                                                  f"{[s.name for s in task.kind.contract.streams]}")
-            task.check_seq(stream, sample.seq)  # after unknown_stream: only the kind's keys are remembered
+            task.check_seq(f"sensors/{stream}", sample.seq)  # after unknown_stream: only the kind's keys are remembered
             spec.check(sample.array)
             motor = task.offer_sensor(sample)
         except Rejected as exc:
