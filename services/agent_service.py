@@ -63,6 +63,7 @@ class AgentService:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._seq = wire.Sequencer()
         self._running = False
+        self._stopped = False
         self._last_autosave = time.monotonic()
         self._methods: dict[str, Callable[[dict[str, Any]], Any]] = {
             "tasks.create": self._create, "tasks.list": self._list, "tasks.get": self._get,
@@ -88,7 +89,11 @@ class AgentService:
         return self
 
     def stop(self, checkpoint: bool = True) -> list[dict[str, Any]]:
-        """Stop the worker; with `checkpoint`, write one checkpoint per task first. Returns them."""
+        """Stop the worker; with `checkpoint`, write one checkpoint per task first. Returns them.
+        A second call does nothing (a stack's close after an explicit stop)."""
+        if self._stopped:
+            return []
+        self._stopped = True
         done = threading.Event()
         written: list[dict[str, Any]] = []
 

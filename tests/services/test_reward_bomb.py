@@ -201,3 +201,57 @@ def test_the_store_never_writes_non_finite_arrays(tmp_path):
     with pytest.raises(CheckpointError, match="not finite"):
         store.save("t", {"W": np.array([1.0, np.inf]), "rng_state": np.zeros(3, np.uint8)}, {"step": 0})
     assert store.list() == [] and not list(tmp_path.glob("*"))
+
+
+def test_the_reward_bomb_over_zenoh_and_rest(stack, client, settings):
+    """The same, as an outside robot meets it: plain Zenoh in, GET /tasks and /metrics out, and the
+    checkpoints the agent writes on request and at shutdown."""
+    import queue
+
+    import zenoh
+
+    from services.bus import zenoh_config
+    from tests.conftest import wait_until
+
+    robot_id = "bomb-z"
+    session = zenoh.open(zenoh_config("peer", [], [stack.endpoints["agent"], stack.endpoints["api"]]))
+    token = session.liveliness().declare_token(wire.robot_token_key(robot_id))
+    answers: queue.SimpleQueue = queue.SimpleQueue()
+    sub = session.declare_subscriber(wire.motor_key(robot_id), lambda s: answers.put(s.payload.to_bytes()))
+    try:
+        wait_until(lambda: robot_id in [r["robot_id"] for r in client.get("/robots").json()], what="robot visible")
+        created = client.post("/tasks", json={"kind": "docking", "robot_id": robot_id})
+        assert created.status_code == 201 and created.json()["simulated_by"] is None, created.text
+        task_id = created.json()["id"]
+        task = stack.agent.by_robot[robot_id]  # in-process: widen the range before any step arrives
+        task.kind = dataclasses.replace(task.kind, contract=dataclasses.replace(task.kind.contract,
+                                                                                reward=(-1e308, 1e308)))
+        seq, frame = wire.Sequencer(), camera_frame()
+
+        def step(kind: str, episode: int, k: int, reward: float = 0.0) -> dict:
+            event = wire.Event(robot_id, kind, episode, k, reward)
+            session.put(wire.events_key(robot_id), wire.encode_event(event, seq=seq()))
+            session.put(wire.sensor_key(robot_id, "camera"),
+                        wire.encode_sensor(robot_id, "camera", frame, seq=seq(), episode=episode, step=k))
+            command = wire.decode_motor(answers.get(timeout=10), robot=robot_id, max_bytes=MAX)
+            assert (command.episode, command.step) == (episode, k)
+            return command.body
+
+        step("episode_start", 0, 0)
+        bodies = [step("step", 0, k, reward=1e300) for k in range(1, 6)]  # answered, every one
+        assert all(0 <= body["action"] < 4 for body in bodies)
+        state = client.get(f"/tasks/{task_id}").json()
+        assert state["state"] == "diverged" and state["divergences"] == 1, state
+        assert f'enact_task_diverged{{task="{task_id}"}} 1' in client.get("/metrics").text
+        assert client.post(f"/tasks/{task_id}/checkpoints").status_code == 201
+    finally:
+        sub.undeclare()
+        token.undeclare()
+        session.close()
+    written = stack.agent.stop(checkpoint=True)  # the shutdown checkpoint (the fixture's close writes none)
+    assert [record["task_id"] for record in written] == [task_id]
+    store = CheckpointStore(settings.checkpoint_dir)
+    assert len(store.list()) == 2
+    for record in store.list():
+        _, arrays = store.load(record["id"])
+        assert all(np.isfinite(a).all() for a in arrays.values() if a.dtype.kind == "f"), record["id"]
