@@ -16,12 +16,13 @@ world and are constructor arguments.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from agent.base import StateDict, check_state_dict, load_rng_state, rng_state
+from agent.base import Diverged, StateDict, check_state_dict, load_rng_state, rng_state
 
 
 class DockingConfig(BaseModel):
@@ -379,6 +380,10 @@ class DockingAgent:
         self._warmup_views = [row.astype(np.float64) for row in views]
         self._in_warmup_episode = False
 
+    def weights_finite(self) -> bool:
+        """W, Q and the traces are finite (a few microseconds: checked after every learning step)."""
+        return bool(np.isfinite(self.W).all() and np.isfinite(self.Q).all() and np.isfinite(self.trace_Q).all())
+
     def hyperparameters(self) -> dict[str, Any]:
         return {**self.config.model_dump(), "n_inputs": self.n_inputs, "n_actions": self.n_actions,
                 "image_width": self.image_width, "mirror_actions": list(self.mirror_actions)}
@@ -454,6 +459,8 @@ class DockingAgent:
         s = features(self.W, I, c.beta_s)
         v = value(self.Q, s, action)
         delta = td_error(reward, v_next, v, c.gamma)  # Eq. 3.6
+        if not math.isfinite(delta):  # before any weight moves: the task restores and stops learning
+            raise Diverged(f"prediction error delta = {delta!r} (reward {reward!r}, v {v!r}, v' {v_next!r})")
         if traces:
             self.last_delta = delta
         # Both W rules are outer products row_coefficient_j * I_n; build only the coefficients.
@@ -466,16 +473,28 @@ class DockingAgent:
             # (gamma lambda) per step, so a reward reaches the far states of a 20-step walk within
             # one trial. Replacing traces, softened for the softmax state: the current state's
             # traces of every action are cleared in proportion to s before the chosen one is set.
-            self.trace_Q *= c.gamma * c.trace_lambda
-            self.trace_Q *= 1.0 - s
-            self.trace_Q[action] += s
-            self.Q += lr_q * delta * self.trace_Q  # Eq. 3.7 with the trace in place of a_i s_j
+            trace = self.trace_Q * (c.gamma * c.trace_lambda)
+            trace *= 1.0 - s
+            trace[action] += s
+            new_Q = self.Q + lr_q * delta * trace  # Eq. 3.7 with the trace in place of a_i s_j
         else:
-            self.Q[action] += lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
-        self._update_W(lr_w * row_coefficient, I)
+            trace = None
+            new_Q = self.Q.copy()
+            new_Q[action] += lr_q * delta * s  # Eq. 3.7 (only the chosen action's row is non-zero)
+        rows, new_rows = self._moved_W(lr_w * row_coefficient, I)
+        # Everything is computed before anything is written, so a non-finite update leaves the
+        # weights as they were (the task then restores its last good copy and stops learning).
+        if not (np.isfinite(new_Q).all() and np.isfinite(new_rows).all()):
+            raise Diverged("the update of Q or W is non-finite")
+        if trace is not None:
+            self.trace_Q[:] = trace
+        self.Q[:] = new_Q
+        if rows.size:
+            self.W[rows] = new_rows
 
-    def _update_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> None:
-        """W += outer(row_coefficient, I), then rectify_normalize, touching only rows that move.
+    def _moved_W(self, row_coefficient: np.ndarray, I: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of W that move and their new values: W += outer(row_coefficient, I), then
+        rectify_normalize, touching only rows that move.
 
         Same result as `rectify_normalize(W + outer(...), fallback=W)`: with beta_s = 100 most
         s_j are ~1e-30, and a change below 1e-16 per weight is lost to float64 rounding of
@@ -483,12 +502,14 @@ class DockingAgent:
         """
         rows = np.flatnonzero(np.abs(row_coefficient) * I.max(initial=0.0) > 1e-16)
         if rows.size == 0:
-            return
+            return rows, self.W[:0]
         old = self.W[rows]
         moved = old + np.outer(row_coefficient[rows], I)
         np.maximum(moved, 0.0, out=moved)
         norms = np.sqrt(np.einsum("ij,ij->i", moved, moved))
+        if not (np.isfinite(norms).all() and np.isfinite(moved).all()):  # inf / inf would be NaN in W
+            raise Diverged("the update of W is non-finite")
         dead = norms == 0.0  # rectification zeroed the whole row: keep the old one
         if dead.any():
             moved[dead], norms[dead] = old[dead], 1.0
-        self.W[rows] = moved / norms[:, None]
+        return rows, moved / norms[:, None]

@@ -70,6 +70,8 @@ class ReachingAgent:
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward!r}")
+        if not (terminated or truncated):
+            self.cells_of(obs)  # a bad next observation (ValueError) must refuse the step before it is learned
         if self.learning:
             hand, obj, action = (torch.tensor([int(v)]) for v in self._pending)
             with torch.no_grad():
@@ -116,6 +118,11 @@ class ReachingAgent:
         for name, tensor in self._tensors().items():
             tensor[0] = torch.from_numpy(np.array(state[name]))
         self._pending = pending.astype(np.int64).copy()
+
+    def weights_finite(self) -> bool:
+        """Every weight and adaptive rate is finite (checked after every learning step)."""
+        # through numpy views: a torch reduction costs ~15 us per small tensor, numpy's ~2 us
+        return all(bool(np.isfinite(tensor.numpy()).all()) for tensor in self._tensors().values())
 
     def hyperparameters(self) -> dict[str, Any]:
         return self.config.model_dump()
