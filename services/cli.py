@@ -7,7 +7,9 @@ point, so that this layer never imports the experiments.
 from __future__ import annotations
 
 import logging
+import os
 import signal
+import sys
 import threading
 from pathlib import Path
 from typing import Annotated, Optional
@@ -54,6 +56,16 @@ def _wait_for_signal() -> None:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     while not stop.wait(0.5):
         pass
+
+
+def _exit_closed(code: int = 0) -> None:
+    """End a service process whose session is closed and whose files are written, skipping the
+    interpreter's finalization: a Zenoh thread that calls into Python while the interpreter shuts
+    down aborts the process ("FATAL: exception not rethrown", exit -6), which would make a clean
+    stop look like a crash."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 @app.command()
@@ -104,6 +116,7 @@ def sim(
     _wait_for_signal()
     service.stop()
     session.close()
+    _exit_closed()
 
 
 @app.command()
@@ -126,6 +139,7 @@ def agent(
     for record in service.stop(checkpoint=True):
         typer.echo(f"checkpoint {record['id']}")
     session.close()
+    _exit_closed()
 
 
 @app.command()
@@ -143,6 +157,7 @@ def api(
     settings, where = _listening(settings)
     typer.echo(f"control plane on http://{settings.api_host}:{settings.api_port}; {where}")
     uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, log_level="info")
+    _exit_closed()  # the app's lifespan has closed its session
 
 
 @bench_app.command("runtime")
