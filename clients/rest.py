@@ -52,9 +52,14 @@ class EnactClient:
     # tasks
     def create_task(self, kind: str, robot_id: str, params: dict[str, Any] | None = None, *, seed: int = 0,
                     mode: str | None = None, resume_latest: bool = False, checkpoint_id: str | None = None,
-                    agent_id: str | None = None) -> dict[str, Any]:
+                    agent_id: str | None = None, simulate: bool | None = None,
+                    learning: bool | None = None) -> dict[str, Any]:
+        """POST /tasks. `simulate`: True spawns a simulated robot, False never does (the robot comes
+        from outside), None spawns one only if no robot with that id is alive; `learning=False`
+        starts the task with learning off (e.g. to evaluate a checkpoint)."""
         body: dict[str, Any] = {"kind": kind, "robot_id": robot_id, "params": params or {}, "seed": seed}
-        for key, value in (("mode", mode), ("checkpoint_id", checkpoint_id), ("agent_id", agent_id)):
+        for key, value in (("mode", mode), ("checkpoint_id", checkpoint_id), ("agent_id", agent_id),
+                           ("simulate", simulate), ("learning", learning)):
             if value is not None:
                 body[key] = value
         if resume_latest:

@@ -1,7 +1,9 @@
 """The robot SDK: stream a robot's sensors to an enact agent over Zenoh and receive its commands.
 
 For owners of other robots (docs/protocol.md has the same contract for any language). It imports nothing of enact but
-the wire format (`clients/wire.py`), so it runs with numpy, eclipse-zenoh and OpenCV (png/jpeg) only:
+the wire format (`clients/wire.py`), so it installs alone, `pip install ./clients`, with numpy and eclipse-zenoh
+(httpx for the REST client; OpenCV only for png/jpeg bodies, `pip install "./clients[images]"`). Runnable examples:
+clients/examples/.
 
     from clients.robot import RobotLink
     with RobotLink("my-nao", connect=["tcp/router-host:7447"]) as robot:

@@ -2,7 +2,9 @@
 
 agent/ and sim/ import nothing of services/, experiments/ or clients/; services/ imports nothing of
 experiments/ and, of clients/, only the wire format (its benchmarks, which play a deployment's
-users, also the clients); clients/ imports only the wire format of enact.
+users, also the clients); clients/ imports only the wire format of enact, except its examples
+(clients/examples/), which are the SDK's users: they import the SDK and nothing else of enact, and
+the raw-Zenoh one imports nothing of enact at all.
 Imports are read from the source (every `import` and `from ... import`, also inside functions).
 """
 
@@ -65,9 +67,14 @@ def test_lower_layers_never_import_higher_ones():
                 bad.append((module, target))
             if top == "clients" and other != "clients":
                 bad.append((module, target))
-            if top == "clients" and other == "clients" and target not in ("clients", "clients.wire"):
+            sdk = ("clients", "clients.wire") + (("clients.robot", "clients.rest") if module.startswith("clients.examples.") else ())
+            if top == "clients" and other == "clients" and target not in sdk:
                 bad.append((module, target))
     assert bad == []
+
+
+def test_the_raw_zenoh_example_imports_nothing_of_enact():
+    assert graph()["clients.examples.raw_zenoh_robot"] == set()
 
 
 def test_there_are_no_import_cycles():
