@@ -145,6 +145,103 @@ def api(
     uvicorn.run(create_app(settings), host=settings.api_host, port=settings.api_port, log_level="info")
 
 
+RobotConnect = Annotated[Optional[list[str]], typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable); default ENACT_ZENOH_CONNECT, else tcp/127.0.0.1:7447 (what `enact up` listens on)")]
+RobotMode = Annotated[str, typer.Option("--mode", help="Zenoh mode of this session: client (through a router, e.g. `enact up`'s) or peer")]
+
+
+def _robot_session(connect: Optional[list[str]], mode: str):
+    """A session like a robot's: client (or peer) of the given endpoints, else of `enact up`'s."""
+    from services.bus import zenoh_config
+
+    if mode not in ("client", "peer"):
+        raise typer.BadParameter(f"--mode must be client or peer, got {mode!r}")
+    import zenoh
+
+    settings = _settings(zenoh_connect=connect)
+    return zenoh.open(zenoh_config(mode, [], settings.zenoh_connect or [UP_LISTEN]))
+
+
+@app.command()
+def record(
+    robot_id: Annotated[str, typer.Option("--robot-id", help="The robot whose sensor, event and motor messages are recorded")],
+    out: Annotated[Path, typer.Option("--out", help="The MCAP file to write")],
+    seconds: Annotated[Optional[float], typer.Option(help="Stop after this long; default: at Ctrl-C")] = None,
+    episodes: Annotated[Optional[int], typer.Option(help="Stop once this many episodes have ended (episode_end events)")] = None,
+    connect: RobotConnect = None,
+    mode: RobotMode = "client",
+) -> None:
+    """Record every message on a robot's keys to MCAP, each as it was on the wire (docs/protocol.md, Recording)."""
+    import time
+
+    from clients.wire import valid_id
+    from services.recording import Recorder, robot_keys
+
+    if not valid_id(robot_id):
+        raise typer.BadParameter(f"invalid robot id {robot_id!r}")
+    if (seconds is not None and seconds <= 0) or (episodes is not None and episodes < 1):
+        raise typer.BadParameter("--seconds must be > 0 and --episodes >= 1")
+    session = _robot_session(connect, mode)
+    recorder = Recorder(session, robot_id, out)
+    typer.echo(f"recording {robot_keys(robot_id)} to {out}; "
+               f"{'Ctrl-C' if seconds is None and episodes is None else 'Ctrl-C or the limit'} stops")
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    deadline = None if seconds is None else time.monotonic() + seconds
+    while not stop.is_set():
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        if episodes is not None and recorder.wait_for_episodes(episodes, timeout=0.1):
+            break
+        if episodes is None:
+            stop.wait(0.1)
+    counts = recorder.close()
+    session.close()
+    typer.echo(f"wrote {out}: {counts['sensors']} sensor, {counts['events']} event, {counts['motor']} motor"
+               f" messages ({counts['other']} other); {recorder.episode_ends} episodes ended")
+
+
+@app.command()
+def replay(
+    file: Annotated[Path, typer.Argument(help="An MCAP file written by `enact record`", exists=True, dir_okay=False)],
+    robot_id: Annotated[str, typer.Option("--robot-id", help="The robot id to replay as (sensors and events re-keyed to it)")],
+    lockstep: Annotated[bool, typer.Option("--lockstep/--realtime", help="Wait for each motor reply before the next step, or replay at the recorded pace")] = True,
+    speed: Annotated[float, typer.Option(help="Real-time mode: pace factor (2: twice as fast)")] = 1.0,
+    timeout: Annotated[float, typer.Option(help="Lockstep: seconds to wait for the answer to a step the recording shows answered")] = 10.0,
+    resend: Annotated[float, typer.Option(help="Lockstep: publish an unanswered step again after this many seconds")] = 1.0,
+    check: Annotated[bool, typer.Option(help="Exit 1 unless every recorded motor command came back the same")] = False,
+    out: Annotated[Optional[Path], typer.Option(help="Write the summary, every command that came back included, as JSON")] = None,
+    connect: RobotConnect = None,
+    mode: RobotMode = "client",
+) -> None:
+    """Stream a recording as a robot would and compare the motor commands with the recorded ones."""
+    import json
+
+    from clients.wire import valid_id
+    from services.recording import Replayer, read_recording
+
+    if not valid_id(robot_id):
+        raise typer.BadParameter(f"invalid robot id {robot_id!r}")
+    if speed <= 0 or timeout <= 0 or resend <= 0:
+        raise typer.BadParameter("--speed, --timeout and --resend must be > 0")
+    meta, messages = read_recording(file)
+    session = _robot_session(connect, mode)
+    try:
+        result = Replayer(session, messages, robot_id, resend=resend, timeout=timeout).run(lockstep, speed)
+    finally:
+        session.close()
+    summary = {"file": str(file), "recorded_robot": meta.get("robot_id"), **result.summary()}
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(summary))
+    typer.echo(f"replayed {meta.get('robot_id')} as {robot_id} ({result.mode}): {result.sent} messages, "
+               f"{result.steps} steps; {len(result.commands)} commands back, {result.as_recorded} of "
+               f"{len(result.recorded)} recorded ones as recorded, {len(result.differ)} differ, "
+               f"{len(result.missing)} missing")
+    if check and (result.differ or result.missing):
+        raise typer.Exit(1)
+
+
 @bench_app.command("runtime")
 def bench_runtime(
     rounds: Annotated[int, typer.Option(help="Round trips for the latency figure")] = 2000,
