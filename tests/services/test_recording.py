@@ -6,6 +6,10 @@ The recorded robot is a simulated docking robot with learning off from a checkpo
 task's creation, so its commands come from the test policy and the evaluation random stream that
 the checkpoint holds; the replay is a second robot id, whose task restores the same checkpoint.
 Both commands run as subprocesses of the real CLI, connected like robots to the stack's endpoint.
+
+A brick recording (two categorization trials of a simulated robot) replays into a fresh
+categorization task, and /classify answers for the replayed robot with the label that the recorded
+series gets offline. The rest checks the replay's parts against a stand-in agent, without a stack.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ import zenoh
 from mcap.reader import make_reader
 
 from clients import wire
-from services.recording import Recorded, Replayer, lockstep_steps
+from services.bus import free_tcp_port, zenoh_config
+from services.recording import Recorded, Recorder, Replayer, header_of, lockstep_steps, read_recording
 from tests.conftest import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -174,8 +179,6 @@ class EchoAgent:
 
 
 def sessions() -> tuple[zenoh.Session, zenoh.Session]:
-    from services.bus import free_tcp_port, zenoh_config
-
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     return zenoh.open(zenoh_config("peer", [endpoint], [])), zenoh.open(zenoh_config("peer", [], [endpoint]))
 
@@ -217,3 +220,54 @@ def test_realtime_replay_sends_every_recorded_robot_message():
     finally:
         robot_side.close()
         agent_side.close()
+
+
+def test_brick_recordings_replay_into_a_categorization_task_and_classify_answers(client, stack, tmp_path):
+    body = {"kind": "categorization", "robot_id": "brick-rec", "params": {"brick": "heavy-star"}, "seed": 2,
+            "simulate": False}
+    recorded_task = client.post("/tasks", json=body)
+    assert recorded_task.status_code == 201, recorded_task.text
+    session = zenoh.open(zenoh_config("client", [], stack.listen))
+    out = tmp_path / "bricks.mcap"
+    try:
+        recorder = Recorder(session, "brick-rec", out)
+        probe = stack.sim.session.declare_publisher("enact/v1/robots/brick-rec/probe")
+        wait_until(lambda: probe.matching_status.matching, what="the recorder's subscription")
+        probe.undeclare()
+        stack.sim.call("robots.spawn", {"robot_id": "brick-rec", "kind": "categorization", "seed": 2,
+                                        "settings": recorded_task.json()["settings"],
+                                        "task_id": recorded_task.json()["id"]})
+        assert recorder.wait_for_episodes(2, timeout=120)
+        stack.sim.call("robots.despawn", {"robot_id": "brick-rec"})
+        recorder.close()
+    finally:
+        session.close()
+    _, messages = read_recording(out)
+    two_trials = [m for m in messages if (header_of(m.payload) or {}).get("episode", 99) < 2]
+    bricks = {(header_of(m.payload).get("info") or {}).get("brick") for m in two_trials
+              if m.kind == "events" and header_of(m.payload).get("type") == "step"}
+    assert bricks == {"heavy-star"}
+    series = {stream: [] for stream in ("vision", "proprio")}
+    for m in two_trials:  # the second trial's complete series, as recorded (a resent sample once)
+        header = header_of(m.payload)
+        if (m.kind == "sensors" and header["episode"] == 1 and header["step"] >= 1
+                and len(series[header["stream"]]) < header["step"]):
+            value = wire.decode_sensor(m.payload, robot="brick-rec", stream=header["stream"], max_bytes=1 << 20)
+            series[header["stream"]].append(float(value.array[0]))
+    assert [len(v) for v in series.values()] == [14, 14]
+
+    replay_body = {**body, "robot_id": "brick-rep"}
+    assert client.post("/tasks", json=replay_body).status_code == 201
+    replay_session = zenoh.open(zenoh_config("client", [], stack.listen))
+    try:
+        result = Replayer(replay_session, two_trials, "brick-rep").run(lockstep=True)
+    finally:
+        replay_session.close()
+    assert result.missing == [] and result.differ == [] and result.unanswered == []
+    answer = client.post("/classify", json={"robot_id": "brick-rep"})
+    assert answer.status_code == 200, answer.text
+    answer = answer.json()
+    assert answer["complete"] and answer["samples"] == 14
+    offline = client.post("/classify", json={"series": [series["vision"], series["proprio"]]})
+    assert offline.status_code == 200, offline.text
+    assert answer["label"] == offline.json()["label"]  # the replayed series is the recorded one
