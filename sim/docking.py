@@ -3,9 +3,10 @@
 World frame: the landmark's front sign stands at the origin; the robot starts on the -x side and
 at yaw 0 faces +x, i.e. the landmark. The robot's pose is its torso (x, y) and heading yaw.
 
-* Landmark: leading lights (Fig. 3.1). A lower red triangle pointing up at x = 0 and an upper red
-  triangle pointing down `landmark_depth` (default 0.25 m) behind it, `rear_scale` times the
-  front one's size (default 1). Seen from the docking line (y = 0) their tips point at
+* Landmark: leading lights (Fig. 3.1), red (`landmark_color` paints them another colour, which
+  the agent then sees only with a matching `target_color`). A lower triangle pointing up at x = 0
+  and an upper triangle pointing down `landmark_depth` (default 0.25 m) behind it, `rear_scale`
+  times the front one's size (default 1). Seen from the docking line (y = 0) their tips point at
   each other; from the side the rear triangle shifts against the front one (perspective), and
   both shrink with distance.
 * Docking region: 8 cm across (|y| <= 0.04) and 20 cm deep (0.35 m <= -x <= 0.55 m); `dock_width`
@@ -40,7 +41,7 @@ import pybullet as p
 from sim.nao import Nao
 from sim.nao_model import CAMERA_VFOV_DEG
 from sim.docking_config import (ACTION_NAMES, BACKWARD, DOCK_DEPTH, DOCK_WIDTH, FORWARD, FORWARD_STEP, LEFT, RIGHT,
-                                SIDE_STEP, START_FAR, TURN_LEFT, TURN_RIGHT, DockingWorldConfig)
+                                SIDE_STEP, START_FAR, LANDMARK_RED, TURN_LEFT, TURN_RIGHT, DockingWorldConfig)
 from sim.preprocess import centred_roi, docking_input, roi_box
 from sim.world import room, static_box, static_cylinder, static_prism
 
@@ -57,7 +58,7 @@ START_HALF_WIDTH_NEAR, START_WIDENING = 0.10, 0.15
 SIMPLE_DEPTH = 0.30
 COMPLEX_EXTRA_DEPTH = START_FAR - START_NEAR - SIMPLE_DEPTH  # 1.2 (`start_far` changes it per world)
 
-RED = (0.9, 0.04, 0.04, 1.0)
+RED = (*LANDMARK_RED, 1.0)  # the default `landmark_color`
 TRIANGLE_WIDTH, TRIANGLE_HEIGHT, TRIANGLE_THICKNESS = 0.09, 0.07, 0.02
 FRONT_TRIANGLE_BASE_Z, REAR_TRIANGLE_TIP_Z = 0.43, 0.52
 # Walkable area (torso): the robot cannot walk into the landmark stand or the furniture.
@@ -87,7 +88,8 @@ class DockingEnv(gym.Env):
         self.complex_extra_depth = config.start_far - START_NEAR - SIMPLE_DEPTH
         self.dock_half_width = config.dock_width / 2
         self.dock_near, self.dock_far = DOCK_CENTRE - config.dock_depth / 2, DOCK_CENTRE + config.dock_depth / 2
-        self.input_grey = config.input_grey
+        self.input_grey, self.target_color = config.input_grey, config.target_color
+        self.landmark_rgba = (*config.landmark_color, 1.0)
         self.max_steps = config.max_steps
         self.render_mode = render_mode
         if config.scenario == "simple" and difficulty is not None:
@@ -99,7 +101,8 @@ class DockingEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
         self.landmark_position = (0.0, 0.0)
         # Fails with a clear message, before any client exists, if the resolution is too small.
-        docking_input(np.zeros((self.height, self.width, 3), np.uint8), self.roi, self.input_grey)
+        docking_input(np.zeros((self.height, self.width, 3), np.uint8), self.roi, self.input_grey,
+                      self.target_color)
         self.client = p.connect(p.DIRECT)
         self._build_world()
         self.robot = Nao(self.client, position=(-START_NEAR, 0.0))
@@ -117,8 +120,10 @@ class DockingEnv(gym.Env):
         # Leading lights: lower triangle pointing up (front), upper triangle pointing down (rear).
         w, h = TRIANGLE_WIDTH / 2, TRIANGLE_HEIGHT
         rw, rh, rx = w * self.rear_scale, h * self.rear_scale, self.landmark_depth
-        static_prism(c, [(-w, 0.0), (w, 0.0), (0.0, h)], TRIANGLE_THICKNESS, (0.0, 0.0, FRONT_TRIANGLE_BASE_Z), RED)
-        static_prism(c, [(-rw, rh), (0.0, 0.0), (rw, rh)], TRIANGLE_THICKNESS, (rx, 0.0, REAR_TRIANGLE_TIP_Z), RED)
+        static_prism(c, [(-w, 0.0), (w, 0.0), (0.0, h)], TRIANGLE_THICKNESS, (0.0, 0.0, FRONT_TRIANGLE_BASE_Z),
+                     self.landmark_rgba)
+        static_prism(c, [(-rw, rh), (0.0, 0.0), (rw, rh)], TRIANGLE_THICKNESS, (rx, 0.0, REAR_TRIANGLE_TIP_Z),
+                     self.landmark_rgba)
         grey = (0.55, 0.56, 0.58, 1.0)
         static_cylinder(c, 0.008, FRONT_TRIANGLE_BASE_Z, (0.012, 0.0, FRONT_TRIANGLE_BASE_Z / 2), grey)
         static_cylinder(c, 0.008, REAR_TRIANGLE_TIP_Z + rh, (rx + 0.012, 0.0, (REAR_TRIANGLE_TIP_Z + rh) / 2), grey)

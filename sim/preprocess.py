@@ -6,8 +6,10 @@ and a grayscale conversion, it is then directly used as input to the network."
 Here, per frame of any resolution:
 1. crop the region of interest (ROI, the thesis's white dotted rectangle): the full width and the
    horizontal band of rows in which the landmark appears from every start and docking pose;
-2. colour threshold in HSV: saturated, bright red only (hue within +-12 deg of red, saturation
-   >= 0.65, value >= 0.55). Reddish furniture (terracotta, salmon, maroon) fails one of the three;
+2. colour threshold in HSV: by default saturated, bright red only (hue within +-12 deg of red,
+   saturation >= 0.65, value >= 0.55). Reddish furniture (terracotta, salmon, maroon) fails one of
+   the three. A task's `target_color` (sim.docking_config.HsvRange) sets another range, e.g. for
+   a blue landmark; a landmark outside the range gives an all-zero input;
 3. downsize the binary mask to 32 x 10 with area averaging, so a cell's grey level is the share of
    red pixels it covers (this is the grayscale image of Fig. 3.2 C). With grey="luminance" (a world
    variant, the thesis's order read literally) the thresholded RGB crop (other pixels black) is
@@ -22,6 +24,8 @@ from typing import Mapping
 
 import cv2
 import numpy as np
+
+from sim.docking_config import HsvRange
 
 # The frames are tiny (160 x 120): OpenCV's thread pool costs more in wake-ups than it saves, and
 # on the agent's hot path that showed as ~150 us per frame. One thread for all of OpenCV.
@@ -72,30 +76,52 @@ def roi_box(height: int, width: int, roi: Roi = ROI) -> tuple[int, int, int, int
             int(round(left * width)), int(round(right * width)))
 
 
+# red wraps around hue 0 (OpenCV hue runs 0..179): two bands, one on each side
+RED_BANDS = (((0, MIN_SATURATION, MIN_VALUE), (RED_HUE_HALF_DEG, 255, 255)),
+             ((180 - RED_HUE_HALF_DEG, MIN_SATURATION, MIN_VALUE), (180, 255, 255)))
+Bands = tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...]
+
+
+def colour_mask(rgb: np.ndarray, bands: Bands = RED_BANDS) -> np.ndarray:
+    """uint8 mask (255 = kept) of an RGB uint8 image: the pixels inside any of the OpenCV HSV
+    `bands` ((lower, upper) pairs, inclusive; `HsvRange.opencv_bands()`)."""
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, *bands[0])
+    for lower, upper in bands[1:]:
+        mask = cv2.bitwise_or(mask, cv2.inRange(hsv, lower, upper))
+    return mask
+
+
 def red_mask(rgb: np.ndarray) -> np.ndarray:
     """uint8 mask (255 = landmark red) of an RGB uint8 image."""
-    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
-    # red wraps around hue 0 (OpenCV hue runs 0..179): two bands, one on each side
-    low = cv2.inRange(hsv, (0, MIN_SATURATION, MIN_VALUE), (RED_HUE_HALF_DEG, 255, 255))
-    high = cv2.inRange(hsv, (180 - RED_HUE_HALF_DEG, MIN_SATURATION, MIN_VALUE), (180, 255, 255))
-    return cv2.bitwise_or(low, high)
+    return colour_mask(rgb, RED_BANDS)
+
+
+def _bands(color: HsvRange | None) -> Bands:
+    if color is None:
+        return RED_BANDS
+    if not isinstance(color, HsvRange):
+        raise ValueError(f"color must be an HsvRange, got {type(color).__name__}")
+    return color.opencv_bands()
 
 
 GREY_MODES = ("mask", "luminance")
 LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601, as cv2.COLOR_RGB2GRAY
 
 
-def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask") -> np.ndarray:
+def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask", color: HsvRange | None = None,
+                  *, bands: Bands | None = None) -> np.ndarray:
     """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1].
 
-    grey "mask": a cell's share of red pixels; "luminance": the luma of the thresholded colour crop,
-    downsized (see the module docstring)."""
+    grey "mask": a cell's share of target-colour pixels; "luminance": the luma of the thresholded
+    colour crop, downsized (see the module docstring). `color`: the target colour (default red);
+    `bands`: the same as OpenCV bounds, computed once by a caller that preprocesses many frames."""
     _check_frame(frame, roi)
     if grey not in GREY_MODES:
         raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
     top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
     crop = frame[top:bottom, left:right]
-    mask = red_mask(crop)
+    mask = colour_mask(crop, _bands(color) if bands is None else bands)
     if grey == "luminance":
         kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)  # colour-thresholded
         small = cv2.resize(kept, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)  # downsized
@@ -121,16 +147,20 @@ def roi_overlay(frame: np.ndarray, dash: int = 3, roi: Roi = ROI) -> np.ndarray:
 
 
 class DockingInput:
-    """One step's network input: `docking_input` of the camera stream `stream`, in the task's ROI.
+    """One step's network input: `docking_input` of the camera stream `stream`, in the task's ROI,
+    keeping the task's `color` (an HsvRange; default red).
 
     The agent side of a docking task holds one and calls it with the step's samples, so the frame
     is preprocessed once, where the learner is.
     """
 
-    def __init__(self, roi: Roi = ROI, stream: str = "camera", grey: str = "mask") -> None:
+    def __init__(self, roi: Roi = ROI, stream: str = "camera", grey: str = "mask",
+                 color: HsvRange | None = None) -> None:
         if grey not in GREY_MODES:
             raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
         self.roi, self.stream, self.grey = roi, stream, grey
+        self.color = HsvRange() if color is None else color
+        self.bands = _bands(self.color)
 
     def __call__(self, samples: Mapping[str, np.ndarray]) -> np.ndarray:
-        return docking_input(samples[self.stream], self.roi, self.grey)
+        return docking_input(samples[self.stream], self.roi, self.grey, bands=self.bands)

@@ -59,7 +59,9 @@ def landmark_views(config) -> list[dict[str, Any]]:
             views = {}
             for y in (0.0, half_width):
                 env._set_pose(-distance, y, 0.0)
-                views[y] = docking_input(env._observe(), env.roi, env.input_grey).reshape(INPUT_HEIGHT, INPUT_WIDTH)
+                frame = env._observe()
+                views[y] = docking_input(frame, env.roi, env.input_grey, env.target_color).reshape(INPUT_HEIGHT,
+                                                                                                   INPUT_WIDTH)
             on, edge = views[0.0], views[half_width]
             # rows 0-3: the upper (rear) sign, rows 4-9: the lower (front) one (as the sim tests read them)
             rows.append({

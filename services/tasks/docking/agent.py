@@ -1,5 +1,5 @@
-"""The agent half of a docking task: the camera frame preprocessed once, in the task's ROI, and the
-docking network (agent/docking.py) with the world's action set."""
+"""The agent half of a docking task: the camera frame preprocessed once, in the task's ROI and
+colour (`target_color`), and the docking network (agent/docking.py) with the world's action set."""
 
 from __future__ import annotations
 
@@ -16,4 +16,4 @@ def make_agent(settings: DockingSettings, seed: int) -> AgentSide:
     learner = DockingAgent(settings.part(DockingConfig), seed, n_inputs=INPUT_SIZE, n_actions=n_actions,
                            image_width=INPUT_WIDTH, mirror_actions=MIRROR_ACTIONS[:n_actions])
     return AgentSide(learner, DockingInput(centred_roi(settings.roi_width), stream="camera",
-                                                     grey=settings.input_grey), CONTRACT.motor)
+                                           grey=settings.input_grey, color=settings.target_color), CONTRACT.motor)
