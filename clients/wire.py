@@ -530,6 +530,7 @@ class Contract:
     reward: tuple[float, float]
     info: tuple[InfoField, ...] = ()
     description: str = ""
+    sees: str = ""  # what the agent's preprocessing makes of the streams: the learner's input
 
     def stream(self, name: str) -> StreamSpec | None:
         for spec in self.streams:

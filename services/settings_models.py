@@ -5,14 +5,16 @@
   names the field), and OpenAPI shows every field with its range; the full model then validates
   the preset and the overrides together (`resolve`).
 * `model_options(*models)` / `model_command(...)`: one Typer option per field (`lr_q` is
-  `--lr-q`, a bool `--mirror/--no-mirror`, a Literal a choice), each defaulting to "not given",
-  so that a preset's values apply unless the command line names the field.
+  `--lr-q`, a bool `--mirror/--no-mirror`, a Literal a choice, a structured field such as a nested
+  model or a tuple JSON: `--target-color '{"hue_min": 200, "hue_max": 260}'`), each defaulting to
+  "not given", so that a preset's values apply unless the command line names the field.
 """
 
 from __future__ import annotations
 
 import enum
 import inspect
+import json
 import types
 import typing
 from copy import copy
@@ -88,12 +90,13 @@ def model_options(*models: type[BaseModel], exclude: Iterable[str] = ()) -> list
                 raise ValueError(f"field {name!r} is defined by two of the models {[m.__name__ for m in models]}")
             seen.add(name)
             kind = _scalar(info.annotation)
-            if kind is None:
-                continue  # structured fields are set through presets or REST, not flags
             flag = "--" + name.replace("_", "-")
-            if kind is bool:
+            if kind is None:  # a structured field (a nested model, a tuple): JSON, as in POST /tasks params
+                option = typer.Option(None, flag, metavar="JSON", help=f"{_help(info)} (JSON, as in POST /tasks)")
+                annotation: Any = Optional[str]
+            elif kind is bool:
                 option = typer.Option(None, f"{flag}/--no-{flag[2:]}", help=_help(info))
-                annotation: Any = Optional[bool]
+                annotation = Optional[bool]
             elif typing.get_origin(kind) is Literal:  # Typer offers an Enum's values as the choices
                 choices = enum.Enum(f"{name}_choices", {str(v): str(v) for v in typing.get_args(kind)}, type=str)
                 option = typer.Option(None, flag, help=_help(info))
@@ -112,9 +115,16 @@ def model_command(group: typer.Typer, name: str, models: Sequence[type[BaseModel
     """Register `name` on `group`: its options are the fields of `models` plus `extra`; `run` gets
     the options that were given (a dict without the Nones). A SettingsError becomes a usage error."""
     parameters = [*extra, *model_options(*models, exclude=[*exclude, *(p.name for p in extra)])]
+    structured = {name for model in models for name, info in model.model_fields.items()
+                  if _scalar(info.annotation) is None} - {p.name for p in extra}
 
     def command(**given: Any) -> None:
         values = {key: value.value if isinstance(value, enum.Enum) else value for key, value in given.items()}
+        for key in structured & {k for k, v in values.items() if v is not None}:
+            try:
+                values[key] = json.loads(values[key])
+            except ValueError as exc:
+                raise typer.BadParameter(f"--{key.replace('_', '-')} is not JSON: {exc}") from None
         try:
             run({key: value for key, value in values.items() if value is not None})
         except SettingsError as exc:

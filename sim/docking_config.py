@@ -89,7 +89,8 @@ class DockingWorldConfig(BaseModel):
     side_step: float = Field(SIDE_STEP, gt=0, le=0.2, description="m per left or right sidestep (the thesis "
                              "gives none)")
     input_grey: Literal["mask", "luminance"] = Field("mask", description="grey level of the 32 x 10 input: 'mask', "
-                                                     "the share of red pixels in each cell (1 where all red); "
+                                                     "the share of target_color pixels in each cell (1 where "
+                                                     "all are); "
                                                      "'luminance', Sec. 3.2's order read literally: the colour-"
                                                      "thresholded RGB frame (other pixels black) downsized, then "
                                                      "converted to grey (ITU-R 601 luma; lit landmark red ~0.25)")

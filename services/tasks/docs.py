@@ -33,6 +33,10 @@ def _type(annotation: Any) -> str:
         return "null"
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return "object"
+    if origin is typing.Annotated:
+        return _type(typing.get_args(annotation)[0])
+    if origin is tuple:
+        return "[" + ", ".join(_type(a) for a in typing.get_args(annotation)) + "]"
     return getattr(annotation, "__name__", str(annotation))
 
 
@@ -63,6 +67,8 @@ def render_kind(kind) -> str:
     for s in c.streams:
         shape = "[" + ", ".join("any" if n is None else str(n) for n in s.shape) + "]"
         lines.append(f"| `{s.name}` | {', '.join(s.dtypes)} | {shape} | {_cell(s.description)} |")
+    if c.sees:
+        lines += ["", f"What the learner sees: {c.sees}"]
     lines += ["", f"Motor frame: `{c.motor.field}`, an integer in 0..{c.motor.count - 1}: {_cell(c.motor.description)}.",
               "", f"Reward of a `step` event: a number in [{c.reward[0]:g}, {c.reward[1]:g}]; anything else is dropped "
                   "as `bad_reward`."]

@@ -16,4 +16,7 @@ CONTRACT = Contract(
     info=(InfoField("brick", "string", "simulated robots: the brick held, '<weight>-<shape>'"),
           InfoField("movement", "int", "simulated robots: the movement just made, 0..13")),
     description="The Nao feels which brick it holds: an RNNPB recognises the sensorimotor series (thesis Sec. 5.3-5.4).",
+    sees="each step's (vision, proprio) pair as sent, not rescaled: the robot scales both to [-0.5, 0.5] "
+         "as Sec. 5.3.1 does. The 14 pairs of a trial (one per movement) are the series whose parametric "
+         "bias the RNNPB recognises, online as they arrive",
 )

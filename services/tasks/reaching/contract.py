@@ -19,4 +19,7 @@ CONTRACT = Contract(
           InfoField("hand_cell", "int", "simulated robots: the hand's cell after the move"),
           InfoField("object_cell", "int", "simulated robots: the object's cell")),
     description="Reach the object in one relative move with Sigma-Pi neurons (thesis Ch. 4).",
+    sees="the four cell coordinates as integers, unchanged (no preprocessing); the learner (`arch`: the "
+         "Sigma-Pi network or the cubic table) codes them itself. A step whose cells lie outside the task's `size` x `size` grid is dropped "
+         "as `bad_values`",
 )
