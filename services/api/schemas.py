@@ -90,6 +90,10 @@ class TaskStatus(BaseModel):
     dropped: dict[str, int]
     simulated_by: str | None = Field(None, description="the simulator that runs the robot spawned for this task; "
                                                        "null for a robot from outside (or none yet)")
+    zero_input_episodes: int = Field(0, description="finished episodes whose every input was all zero (docking: "
+                                                    "no pixel in target_color), so the learner saw nothing")
+    warnings: list[str] = Field(default_factory=list, description="what the robot's owner should look at, one "
+                                                                  "entry per cause with its count")
 
 
 class Preset(BaseModel):

@@ -29,6 +29,10 @@ the task turns `diverged`, its weights go back to the copy taken at the last fin
 (or at creation or restore), and it drives the robot on with them and its test policy. `resume`
 turns learning back on from there.
 
+A kind whose agent side names a `zero_input_hint` (docking: a landmark outside `target_color` gives
+an all-zero input) counts the episodes whose every observation was all zero, and the status warns
+once, with the count, not once per episode.
+
 After the robot's liveliness token vanished mid-episode, the rest of that episode is stale: its
 steps are dropped (`stale_episode`) until the next episode_start. Sequence numbers must grow per
 key (`stale_seq`); an episode_start is never stale and forgets the robot's counters, since a
@@ -89,6 +93,8 @@ class Task:
     episode_steps: int = 0
     episode_start: Any = None  # what the robot reported at the episode's start (info.pose, if any)
     divergence: dict[str, Any] | None = None  # why and where learning stopped; None: it did not
+    zero_input_episodes: int = 0  # finished episodes whose every observation was all zero
+    _episode_saw: bool = False  # an observation of the open episode was not all zero
     _pending: dict[tuple[int, int], _Pending] = field(default_factory=dict)
     _last_key: tuple[int, int] | None = None
     _last_motor: dict[str, Any] | None = None
@@ -223,9 +229,11 @@ class Task:
             self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
             self.episode_start = event.info.get("pose")
             self.episode_kind = "evaluation" if evaluation else "warmup" if warmup else "training"
+            self._episode_saw = self._sees(obs)
         else:
             action = learner.step(event.reward, obs, event.terminated, event.truncated)
             self._check_weights()
+            self._episode_saw = self._episode_saw or self._sees(obs)
             self.counts["steps"] += 1
             self.episode_steps += 1
             self.episode_return += event.reward
@@ -238,6 +246,10 @@ class Task:
         if action is None:
             return None
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
+
+    def _sees(self, obs: np.ndarray) -> bool:
+        """False only for an all-zero observation of a kind that warns about them."""
+        return self.side.zero_input_hint is None or bool(np.any(obs))
 
     def _check_weights(self) -> None:
         """After a learning call: Diverged if the learner's weights are no longer finite. Only
@@ -279,12 +291,14 @@ class Task:
         action = learner.begin_episode(obs)
         self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
         self.episode_start, self.episode_kind = event.info.get("pose"), "evaluation"
+        self._episode_saw = self._sees(obs)
         self._last_obs = obs
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
 
     def _end_episode(self, success: bool, truncated: bool, keep: bool = True) -> None:
         """Book a finished episode; with `keep`, its end is the learner's new last good state."""
         self.episode_open = False
+        self.zero_input_episodes += int(not self._episode_saw)
         truncated = truncated and not success  # the three outcomes are counted apart
         c = self.counts
         c["episodes"] += 1
@@ -377,6 +391,14 @@ class Task:
             "warming_up": bool(getattr(self.side.learner, "warming_up", False)),
         }
 
+    def warnings(self) -> list[str]:
+        """What the robot's owner should look at; one entry per cause, however often it happened."""
+        found = []
+        if self.zero_input_episodes:
+            found.append(f"input all zero for a whole episode ({self.zero_input_episodes} of "
+                         f"{self.counts['episodes']} episodes): {self.side.zero_input_hint}")
+        return found
+
     def status(self, drops: dict[str, int], robot_alive: bool) -> dict[str, Any]:
         return {
             "id": self.id, "kind": self.kind.name, "robot_id": self.robot_id,
@@ -386,5 +408,6 @@ class Task:
             "divergence": self.divergence,
             "robot_alive": robot_alive, "created": self.created, "last_step_at": self.last_step_at,
             "restored_from": self.restored, "dropped": dict(drops),
+            "zero_input_episodes": self.zero_input_episodes, "warnings": self.warnings(),
             "greedy_history": [list(point) for point in self.greedy_history][-50:], **self.metrics(),
         }

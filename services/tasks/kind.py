@@ -43,6 +43,9 @@ class AgentSide:
     learner: OnlineLearner
     observation: Callable[[Mapping[str, np.ndarray]], np.ndarray]
     motor: MotorSpec
+    # what to ask the robot's owner when a whole episode's observations are all zero (the task's
+    # status counts such episodes and warns); None: an all-zero observation is nothing unusual
+    zero_input_hint: str | None = None
 
 
 @dataclass

@@ -16,4 +16,5 @@ def make_agent(settings: DockingSettings, seed: int) -> AgentSide:
     learner = DockingAgent(settings.part(DockingConfig), seed, n_inputs=INPUT_SIZE, n_actions=n_actions,
                            image_width=INPUT_WIDTH, mirror_actions=MIRROR_ACTIONS[:n_actions])
     return AgentSide(learner, DockingInput(centred_roi(settings.roi_width), stream="camera",
-                                           grey=settings.input_grey, color=settings.target_color), CONTRACT.motor)
+                                           grey=settings.input_grey, color=settings.target_color), CONTRACT.motor,
+                     zero_input_hint="is the landmark's colour in target_color?")

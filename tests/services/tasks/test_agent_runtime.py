@@ -350,3 +350,39 @@ def test_a_preprocessing_failure_is_the_steps_fault_not_a_crash():
     with pytest.raises(ValueError, match="preprocessing refused"):  # the service counts it as bad_values
         task.offer_sensor(sample("b", 0, 0))
     assert task.learner.calls == []
+
+
+def play_values(task: Task, episode: int, values: tuple[float, float]) -> None:
+    """A two-step episode whose observations are values[0] (start) and values[1] (terminal step)."""
+    for part in (event("episode_start", episode, 0), sample("a", episode, 0, values[0]), sample("b", episode, 0, 0.0),
+                 event("step", episode, 1, terminated=True), sample("a", episode, 1, values[1]),
+                 sample("b", episode, 1, 0.0)):
+        task.offer_sensor(part) if isinstance(part, SensorSample) else task.offer_event(part)
+
+
+def test_episodes_whose_every_input_is_all_zero_are_counted_and_warned_about_once():
+    hint = "is the landmark's colour in target_color?"
+    task = Task("t", KIND, "r", ToySettings(), 0, AgentSide(RecordingLearner(), add, CONTRACT.motor,
+                                                            zero_input_hint=hint))
+    play_values(task, 0, (1.0, 0.0))  # saw something at the start: not blind
+    play_values(task, 1, (0.0, 1.0))  # saw something at the end
+    status = task.status({}, robot_alive=True)
+    assert (status["zero_input_episodes"], status["warnings"]) == (0, [])
+    for episode in range(2, 5):
+        play_values(task, episode, (0.0, 0.0))  # blind for the whole episode
+    status = task.status({}, robot_alive=True)
+    assert status["episodes"] == 5 and status["zero_input_episodes"] == 3
+    assert status["warnings"] == [f"input all zero for a whole episode (3 of 5 episodes): {hint}"]
+    # a lost episode that saw nothing counts too; one entry, however many
+    for part in (event("episode_start", 5, 0), sample("a", 5, 0, 0.0), sample("b", 5, 0, 0.0)):
+        task.offer_sensor(part) if isinstance(part, SensorSample) else task.offer_event(part)
+    task.robot_lost()
+    assert task.zero_input_episodes == 4 and len(task.status({}, robot_alive=False)["warnings"]) == 1
+
+
+def test_a_kind_without_a_zero_input_hint_never_warns():
+    task = make_task()
+    for episode in range(3):
+        play_values(task, episode, (0.0, 0.0))
+    status = task.status({}, robot_alive=True)
+    assert (status["episodes"], status["zero_input_episodes"], status["warnings"]) == (3, 0, [])
