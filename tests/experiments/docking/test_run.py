@@ -74,3 +74,22 @@ def test_test_seed_tests_on_a_held_out_start_set_the_same_for_every_learner_seed
     assert all((h["test_set"], h["test_seed"]) == ("heldout", 123456789) for h in heldout)
     assert heldout[0]["test_starts"] == heldout[1]["test_starts"]  # the set does not depend on the learner
     assert not set(map(tuple, heldout[0]["test_starts"])) & set(map(tuple, dev["test_starts"]))
+
+
+def test_a_robot_whose_landmark_is_blue_learns_with_target_color_set_to_blue(tmp_path):
+    """The world paints the landmark blue (`--landmark-color`), the agent keeps blue (`--target-color`,
+    JSON as in POST /tasks): a short simple run docks as a red one does. Without target_color the same
+    robot's input is all zero (tests/sim/test_target_color.py, tests/services/tasks/test_docking.py)."""
+    data = run(tmp_path, "--scenario", "simple", "--seed", "1", "--test-trials", "20", "--probe-trials", "5",
+               "--eval-every", "0", "--train-trials", "40", "--no-stop-when-perfect",
+               "--landmark-color", "[0.04, 0.04, 0.9]", "--target-color", '{"hue_min": 228, "hue_max": 252}')
+    s = data["settings"]
+    assert s["landmark_color"] == [0.04, 0.04, 0.9]
+    assert s["target_color"] == {"hue_min": 228.0, "hue_max": 252.0, "saturation_min": 0.65, "saturation_max": 1.0,
+                                 "value_min": 0.55, "value_max": 1.0}
+    assert data["test_success_rate"] >= 0.8  # the untrained network: <= 0.5 (the first test above)
+    for bad in (["--target-color", "blue"], ["--target-color", '{"hue_min": 400}'],
+                ["--landmark-color", "[0, 0]"]):
+        refused = CliRunner().invoke(make_app(), ["experiment", "docking", *bad, "--out", str(tmp_path / "bad")])
+        assert refused.exit_code != 0, bad
+    assert not (tmp_path / "bad").exists()

@@ -103,3 +103,54 @@ def test_every_preset_entry_of_every_kind_validates():
             for entry, table in entries.items():
                 resolve(kind.settings, table["settings"])  # raises on a misspelt or out-of-range key
                 assert table["figure"] and table["command"], (kind.name, name, entry)
+
+
+BLUE_TARGET = {"hue_min": 228.0, "hue_max": 252.0}
+BLUE_LANDMARK = (0.04, 0.04, 0.9)
+
+
+def test_target_color_flows_from_post_tasks_params_into_the_agents_preprocessing():
+    from pydantic import TypeAdapter, ValidationError
+
+    from services.api.schemas import TaskCreate
+    from sim.docking_config import HsvRange
+
+    body = TypeAdapter(TaskCreate).validate_python(
+        {"kind": "docking", "robot_id": "bot-1", "params": {"target_color": BLUE_TARGET}})
+    params = body.model_dump(exclude_none=True)["params"]  # what the control plane sends the agent
+    settings, _ = resolve_settings(KIND, None, params)
+    assert settings.target_color == HsvRange(**BLUE_TARGET) and settings.target_color.saturation_min == 0.65
+    assert resolve_settings(KIND, None, {})[0].target_color == HsvRange()  # red unless set
+    with pytest.raises(ValidationError) as info:
+        TypeAdapter(TaskCreate).validate_python(
+            {"kind": "docking", "robot_id": "bot-1", "params": {"target_color": {"hue_min": 400}}})
+    assert any(e["loc"][-3:] == ("params", "target_color", "hue_min") for e in info.value.errors())
+    frame = np.zeros((120, 160, 3), np.uint8)
+    frame[50:70, 60:70] = (10, 10, 200)  # a blue landmark
+    blue = KIND.make_agent(settings, seed=0).observation({"camera": frame})
+    assert blue.any() and not KIND.make_agent(DockingSettings(), seed=0).observation({"camera": frame}).any()
+    np.testing.assert_array_equal(blue, docking_input(frame, color=HsvRange(**BLUE_TARGET)))
+
+
+def test_a_blue_landmark_is_blind_and_warned_about_with_the_default_target_color_and_seen_with_a_blue_one():
+    from experiments.driver import InProcessRobot
+    from services.tasks.agent_runtime import Task
+    from services.tasks.robot_runtime import RobotWorld
+
+    statuses = {}
+    for name, target in (("default", {}), ("blue", {"target_color": BLUE_TARGET})):
+        settings = DockingSettings(landmark_color=BLUE_LANDMARK, eval_every=0, max_steps=5, **target)
+        robot = InProcessRobot(RobotWorld("bot", KIND.make_robot(settings, 0)))
+        task = Task(name, KIND, "bot", settings, 0, KIND.make_agent(settings, 0))
+        try:
+            for _ in range(3):
+                robot.run_episode(task)
+        finally:
+            robot.world.env.close()
+        statuses[name] = task.status({}, robot_alive=True)
+    blind, seeing = statuses["default"], statuses["blue"]
+    assert blind["episodes"] == seeing["episodes"] == 3
+    assert blind["zero_input_episodes"] == 3
+    assert blind["warnings"] == ["input all zero for a whole episode (3 of 3 episodes): is the landmark's colour "
+                                 "in target_color?"]
+    assert (seeing["zero_input_episodes"], seeing["warnings"]) == (0, [])
