@@ -145,9 +145,16 @@ def recorded_run(settings: DockingSettings, protocol: DockingProtocol) -> dict[s
             if key in have:
                 if have[key] != value:
                     return None
-            elif value != model.model_fields[key].default:
+            elif value != _json_default(model, key):
                 return None
     return recorded
+
+
+def _json_default(model: type[BaseModel], key: str) -> Any:
+    """A field's default as model_dump(mode="json") writes it (a nested model's as a dict, a tuple as a list)."""
+    from pydantic_core import to_jsonable_python
+
+    return to_jsonable_python(model.model_fields[key].get_default(call_default_factory=True))
 
 
 def _run_one(settings: DockingSettings, protocol: DockingProtocol, preset: dict[str, Any]) -> dict[str, Any]:

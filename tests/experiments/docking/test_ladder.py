@@ -93,3 +93,22 @@ def test_the_ladder_runs_what_is_missing_reuses_what_matches_and_reruns_what_doe
 def test_the_ladder_needs_a_held_out_seed():
     result = CliRunner().invoke(make_app(), ["experiment", "docking-ladder", "--scenario", "simple"])
     assert result.exit_code != 0 and "test_seed" in result.output
+
+
+def test_a_run_recorded_before_a_structured_setting_existed_is_reused_at_its_default(tmp_path):
+    """target_color (a nested model) and landmark_color (a tuple) came after runs were recorded: a
+    JSON without them matches while they hold their defaults, and not once one differs."""
+    from experiments.docking.ladder import recorded_run
+
+    ladder = LadderProtocol(scenario="simple", test_seed=7, seeds=1, train_trials=2, test_trials=2, out=tmp_path)
+    rung = rungs("simple", 7)[2]
+    protocol = run_protocol(rung, 0, ladder)
+    _fake_run(rung.settings, protocol, successes=1)
+    record = protocol.out / f"{tag(rung.settings)}.json"
+    data = json.loads(record.read_text())
+    for key in ("target_color", "landmark_color"):
+        del data["settings"][key]  # as recorded before these settings existed
+    record.write_text(json.dumps(data))
+    assert recorded_run(rung.settings, protocol) is not None
+    blue = rung.settings.model_copy(update={"landmark_color": (0.04, 0.04, 0.9)})
+    assert recorded_run(blue, protocol) is None
