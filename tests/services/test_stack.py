@@ -77,6 +77,24 @@ def test_robot_that_vanishes_truncates_the_episode_and_the_task_goes_on(client, 
     wait_until(lambda: task_state(client, tid)["steps"] >= state["steps"] + 10, what="steps after return")
 
 
+def test_a_blue_landmark_warns_in_get_tasks_unless_target_color_is_blue(client, stack):
+    """The simulated robot's landmark is blue: with the default (red) target_color every episode's
+    input is all zero, GET /tasks/{id} counts them and warns once; with a blue target_color, none."""
+    blue = {"scenario": "simple", "landmark_color": [0.04, 0.04, 0.9], "max_steps": 3}
+    ids = {}
+    for robot, params in (("nao-blind", blue), ("nao-blue", {**blue, "target_color": {"hue_min": 228, "hue_max": 252}})):
+        response = client.post("/tasks", json={"kind": "docking", "robot_id": robot, "params": params})
+        assert response.status_code == 201, response.text
+        ids[robot] = response.json()["id"]
+    blind = wait_until(lambda: (s := task_state(client, ids["nao-blind"]))["episodes"] >= 3 and s, what="episodes")
+    assert blind["zero_input_episodes"] == blind["episodes"]  # one snapshot: every episode was blind
+    assert len(blind["warnings"]) == 1 and "is the landmark's colour in target_color?" in blind["warnings"][0]
+    assert blind["settings"]["target_color"]["hue_min"] == 348.0
+    seeing = wait_until(lambda: (s := task_state(client, ids["nao-blue"]))["episodes"] >= 3 and s, what="episodes")
+    assert (seeing["zero_input_episodes"], seeing["warnings"]) == (0, [])
+    assert seeing["settings"]["target_color"]["hue_min"] == 228.0
+
+
 def test_realtime_mode_steps_at_the_control_rate(client, stack):
     import time
 
