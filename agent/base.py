@@ -33,10 +33,13 @@ class OnlineLearner(Protocol):
         ...
 
     def step(
-        self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool
+        self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool, *, executed: int | None = None
     ) -> int | None:
         """Feedback for the last action and the next observation.
 
+        `executed`: the action the robot actually ran since the last observation, when it is not the
+        one this learner returned (a real-time robot that ran an older command); the transition is
+        learned with it. ValueError if it is not an action of the learner (nothing learned).
         Returns the next action, or None when `terminated or truncated` (episode over).
         """
         ...

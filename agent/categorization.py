@@ -323,7 +323,8 @@ class BrickClassifier:
         self.online_history = []
         return 0
 
-    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
+    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool, *,
+             executed: int | None = None) -> int | None:  # one action only: `executed` changes nothing
         if self._series is None:
             raise RuntimeError("step() before begin_episode()")
         self._series.append(self._check_obs(obs))

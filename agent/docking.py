@@ -298,13 +298,20 @@ class DockingAgent:
             self.episodes_learned += 1
         return action
 
-    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
+    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool, *,
+             executed: int | None = None) -> int | None:
         if self._pending_action < 0:
             raise ValueError("step() called with no episode in progress; call begin_episode first")
+        if executed is not None:  # a real-time robot ran another command than the last one returned
+            if isinstance(executed, bool) or not isinstance(executed, (int, np.integer)) \
+                    or not 0 <= executed < self.n_actions:
+                raise ValueError(f"executed action must be in 0..{self.n_actions - 1}, got {executed!r}")
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward!r}")
         I_next = self._check_obs(obs)
+        if executed is not None:
+            self._pending_action = int(executed)  # the transition is learned with what was done
         if self._in_warmup_episode:
             self._warmup_views.append(I_next)
         if terminated:

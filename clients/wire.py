@@ -400,6 +400,9 @@ class Event:
     info: dict[str, Any] = field(default_factory=dict)
     seq: int = 0
     evaluation: bool = False  # episode_start only: test the policy, learn nothing in this episode
+    # step only: the `step` of the motor frame whose command the robot executed to reach this step
+    # (real-time robots); None: the one answering step - 1 (lockstep)
+    executed: int | None = None
 
 
 def encode_event(event: Event, *, seq: int) -> bytes:
@@ -410,6 +413,8 @@ def encode_event(event: Event, *, seq: int) -> bytes:
     }
     if event.evaluation:
         header["evaluation"] = True
+    if event.executed is not None:
+        header["executed"] = int(event.executed)
     return _frame(header)
 
 
@@ -446,7 +451,12 @@ def decode_event(payload: bytes, *, robot: str, max_bytes: int) -> Event:
     evaluation = header.get("evaluation", False)
     if not isinstance(evaluation, bool):
         raise Rejected("bad_header", "evaluation must be a boolean")
-    return Event(robot, kind, episode, step, reward, flags[0], flags[1], info, header["seq"], evaluation)
+    executed = None
+    if kind == "step" and header.get("executed") is not None:
+        executed = _int_field(header, "executed")
+        if executed >= step:
+            raise Rejected("bad_header", f"executed {executed} must name an earlier step than {step}")
+    return Event(robot, kind, episode, step, reward, flags[0], flags[1], info, header["seq"], evaluation, executed)
 
 
 # --- contracts: what a task kind's robot and agent send each other ------------------------------

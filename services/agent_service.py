@@ -283,12 +283,15 @@ class AgentService:
         task_id = body.get("task_id") or (source["task_id"] if resuming else None) or f"{name[:4]}-{uuid.uuid4().hex[:8]}"
         if not wire.valid_id(task_id) or task_id in self.tasks:
             raise RpcError(409, f"task id {task_id!r} is invalid or taken")
+        mode = body.get("mode") or "lockstep"
+        if mode not in ("lockstep", "realtime"):
+            raise RpcError(422, "mode must be 'lockstep' or 'realtime'")
         learning = body.get("learning")
         if learning is None:  # a resumed task learns, or not, as it did; a new one learns
             learning = bool(source.get("learning", True)) if resuming else True
         task = Task(task_id, kind, robot, settings, seed, kind.make_agent(settings, seed),
                     preset={k: preset.get(k) for k in ("name", "entry", "figure", "command")},
-                    learning_on=bool(learning))
+                    learning_on=bool(learning), mode=mode)
         if source is not None:
             self._load_checkpoint(task, source["id"], counters=resuming)
         self.tasks[task_id] = task

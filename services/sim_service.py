@@ -15,8 +15,10 @@ spawned for it and never one that another task or a person spawned.
 Modes per robot:
 * lockstep: publish the observation, wait for the command that answers it (re-publishing it every
   `lockstep_resend_s` so a late agent picks it up), then step. Learning runs as fast as the agent.
-* realtime: step at `control_hz`, holding the last command, like a real robot. Before the first
-  command arrives it only publishes.
+* realtime: step at `control_hz`, holding the newest command of the episode (the one answering
+  the latest step), like a real robot; each step event names the command it executed (`executed`,
+  the step that command answered), which may be older than the step before when the agent is
+  slower than the control rate. Before the first command of an episode it only re-publishes.
 
 All worlds run on the service's single worker thread: PyBullet clients are not shared across
 threads, and a lockstep world costs nothing while it waits.
@@ -54,7 +56,7 @@ class SimulatedRobot:
     token: Any
     publishers: dict[str, zenoh.Publisher]
     motor_sub: Any
-    held: dict[str, Any] | None = None  # real-time: the newest command, executed at every tick
+    held: tuple[int, dict[str, Any]] | None = None  # real-time: (step it answered, body) of the newest command
     last: Message | None = None  # the newest step, re-published while unanswered (lockstep)
     published_at: float = 0.0
     next_tick: float = 0.0
@@ -134,7 +136,7 @@ class SimService:
                 if robot.next_tick < now:  # fell behind: don't try to catch up in a burst
                     robot.next_tick = now + 1.0 / self.settings.control_hz
                 if robot.held is not None:
-                    self._act(robot, robot.held)
+                    self._act(robot, robot.held[1], executed=robot.held[0])
                 elif robot.last is not None:
                     self._publish(robot, [robot.last])
             elif robot.mode == "lockstep" and now - robot.published_at >= self.settings.lockstep_resend_s:
@@ -154,7 +156,10 @@ class SimService:
         except (ValueError, TypeError, KeyError) as exc:
             return self.drops.drop("bad_command", robot_id, str(exc))
         if robot.mode == "realtime":
-            robot.held = command.body
+            # hold the newest command of this episode: an older or late one (of an earlier episode) is passed
+            if command.episode == robot.world.episode and command.step <= robot.world.step \
+                    and (robot.held is None or command.step >= robot.held[0]):
+                robot.held = (command.step, command.body)
         elif (command.episode, command.step) == (robot.world.episode, robot.world.step):
             self._act(robot, command.body)
         # else: an answer to an observation already passed (a duplicate); ignore it
@@ -172,9 +177,9 @@ class SimService:
                 robot.last = (event, streams)
         robot.published_at = time.monotonic()
 
-    def _act(self, robot: SimulatedRobot, body: dict[str, Any]) -> None:
+    def _act(self, robot: SimulatedRobot, body: dict[str, Any], executed: int | None = None) -> None:
         try:
-            messages = robot.world.act(body)
+            messages = robot.world.act(body, executed)
         except ValueError as exc:  # an action this world does not take (e.g. a turn without turn actions)
             robot.held = None
             return self.drops.drop("bad_command", robot.world.robot_id, str(exc))

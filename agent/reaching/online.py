@@ -64,14 +64,21 @@ class ReachingAgent:
     def begin_episode(self, obs: np.ndarray) -> int:
         return self._choose(obs)
 
-    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool) -> int | None:
+    def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool, *,
+             executed: int | None = None) -> int | None:
         if self._pending[2] < 0:
             raise ValueError("step() called outside an episode; call begin_episode() first")
+        if executed is not None:  # a real-time robot ran another command than the last one returned
+            if isinstance(executed, bool) or not isinstance(executed, (int, np.integer)) \
+                    or not 0 <= executed < self.config.actions:
+                raise ValueError(f"executed action must be in 0..{self.config.actions - 1}, got {executed!r}")
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward!r}")
         if not (terminated or truncated):
             self.cells_of(obs)  # a bad next observation (ValueError) must refuse the step before it is learned
+        if executed is not None:
+            self._pending[2] = int(executed)  # the transition is learned with what was done
         if self.learning:
             hand, obj, action = (torch.tensor([int(v)]) for v in self._pending)
             with torch.no_grad():

@@ -173,7 +173,7 @@ class ControlPlane:
     def create_task(self, request: dict[str, Any]) -> dict[str, Any]:
         agent_wanted = request.pop("agent_id", None)
         sim_wanted = request.pop("sim_id", None)
-        mode = request.pop("mode", None)
+        mode = request.get("mode")  # the agent records it; the simulator runs its world in it
         simulate = request.pop("simulate", None)
         robot = request["robot_id"]
         # Decide before the task exists, so that a refusal leaves nothing behind. simulate=false:
@@ -190,7 +190,7 @@ class ControlPlane:
         if sim is None:
             return task
         try:
-            rpc_one(self.session, wire.sim_rpc_key(sim, "robots.spawn"),
+            world = rpc_one(self.session, wire.sim_rpc_key(sim, "robots.spawn"),
                     {"robot_id": robot, "kind": request["kind"], "settings": task["settings"],
                      "seed": request.get("seed", 0), "mode": mode, "offsets": task.get("episode_offsets"),
                      "task_id": task["id"]},
@@ -200,6 +200,7 @@ class ControlPlane:
                     self.timeout)
             raise
         task["simulated_by"] = sim
+        task["mode"] = world.get("mode", task.get("mode")) if isinstance(world, dict) else task.get("mode")
         return task
 
     def _worlds(self) -> list[dict[str, Any]]:
@@ -210,22 +211,31 @@ class ControlPlane:
                 worlds.extend(reply["result"])
         return worlds
 
-    def _simulated_by(self, task: dict[str, Any]) -> str | None:
-        return next((w["sim_id"] for w in self._worlds()
-                     if w.get("task_id") == task["id"] and w["robot_id"] == task["robot_id"]), None)
+    def _simulated_by(self, task: dict[str, Any]) -> dict[str, Any] | None:
+        """The world simulating the task's robot (None: not one spawned for it)."""
+        return next((w for w in self._worlds() if w.get("task_id") == task["id"] and w["robot_id"] == task["robot_id"]),
+                    None)
+
+    @staticmethod
+    def _with_world(task: dict[str, Any], world: dict[str, Any] | None) -> dict[str, Any]:
+        """`simulated_by`, and the mode the simulator runs the robot in (else the one the task was created with)."""
+        task = {**task, "simulated_by": None if world is None else world["sim_id"]}
+        if world is not None and world.get("mode"):
+            task["mode"] = world["mode"]
+        return task
 
     def list_tasks(self) -> list[dict[str, Any]]:
         tasks = []
         for agent, reply in self._all_agents("tasks.list"):
             if reply.get("ok"):
                 tasks.extend({**t, "agent_id": agent} for t in reply["result"])
-        owners = {(w.get("task_id"), w["robot_id"]): w["sim_id"] for w in self._worlds()}
-        return sorted(({**t, "simulated_by": owners.get((t["id"], t["robot_id"]))} for t in tasks),
+        owners = {(w.get("task_id"), w["robot_id"]): w for w in self._worlds()}
+        return sorted((self._with_world(t, owners.get((t["id"], t["robot_id"]))) for t in tasks),
                       key=lambda t: t["created"])
 
     def get_task(self, task_id: str) -> dict[str, Any]:
         task = self._on_task("tasks.get", task_id)
-        return {**task, "simulated_by": self._simulated_by(task)}
+        return self._with_world(task, self._simulated_by(task))
 
     def episodes(self, task_id: str, start: int, limit: int) -> list[dict[str, Any]]:
         return self._on_task("tasks.episodes", task_id, {"start": start, "limit": limit})

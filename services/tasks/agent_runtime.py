@@ -33,6 +33,12 @@ After the robot's liveliness token vanished mid-episode, the rest of that episod
 steps are dropped (`stale_episode`) until the next episode_start. Sequence numbers must grow per
 key (`stale_seq`); an episode_start is never stale and forgets the robot's counters, since a
 robot that restarts counts from 1 again and begins with one.
+
+In real-time mode (`mode`), a robot steps at its own rate with the newest command it holds, which
+may answer an older step than the last one: its step event names the command it executed
+(`executed`, the step that command answered), and the transition is learned with that command's
+action, not with the last one sent (`executed_other` counts those steps). Without `executed`, the
+step followed the command that answered the step before it (lockstep).
 The agent service and the in-process experiments drive the same `Task`.
 """
 
@@ -54,7 +60,9 @@ _MAX_PENDING = 8  # partial steps kept while waiting for their other halves
 EPISODE_LOG = 20_000  # finished episodes kept for GET /tasks/{id}/episodes
 TRAINING_WINDOW = 100  # training episodes behind training_success_rate
 COUNTERS = ("steps", "episodes", "successes", "training_episodes", "training_successes", "evaluation_episodes",
-            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes", "failed_episodes", "divergences")
+            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes", "failed_episodes", "divergences",
+            "executed_other")
+_SENT_KEPT = 1024  # commands of the open episode remembered for a step event's `executed`
 
 
 @dataclass
@@ -74,6 +82,7 @@ class Task:
     preset: dict[str, Any] = field(default_factory=dict)  # name, entry, figure, command of the preset used
     created: float = field(default_factory=time.time)
     learning_on: bool = True  # the operator's switch (stop / resume)
+    mode: str = "lockstep"  # how the robot steps: lockstep, or realtime (its steps name the command they executed)
     restored: str | None = None
     last_step_at: float | None = None
     trained: bool = False  # set when the settings' train_episodes are done; the service checkpoints then
@@ -96,6 +105,7 @@ class Task:
     _good: StateDict | None = None  # the learner's last finite state, restored when it diverges
     _lost_episode: int | None = None  # declared lost with the robot: its late steps are stale
     _seqs: dict[str, int] = field(default_factory=dict)  # key -> the last seq accepted on it
+    _sent: dict[int, int] = field(default_factory=dict)  # step -> the action sent for it, in the open episode
 
     def __post_init__(self) -> None:
         window = int(getattr(self.settings, "eval_episodes", 20))
@@ -157,7 +167,10 @@ class Task:
             if key[0] == episode and ev is not None and ev.type == "step" and (ev.terminated or ev.truncated) \
                     and (self._last_key is None or key > self._last_key):
                 del self._pending[key]
-                self._step(ev, obs=self._last_obs)
+                try:
+                    self._step(ev, obs=self._last_obs)
+                except ValueError:  # e.g. `executed` names no command sent: the next start truncates it
+                    pass
                 self._last_key, self._last_motor = key, None
                 return
 
@@ -220,11 +233,17 @@ class Task:
             warmup = bool(getattr(learner, "warming_up", False)) and learner.learning
             action = learner.begin_episode(obs)
             self._check_weights()
+            self._sent.clear()
             self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
             self.episode_start = event.info.get("pose")
             self.episode_kind = "evaluation" if evaluation else "warmup" if warmup else "training"
         else:
-            action = learner.step(event.reward, obs, event.terminated, event.truncated)
+            executed = self._executed_action(event)  # ValueError before anything is learned
+            if executed is None:
+                action = learner.step(event.reward, obs, event.terminated, event.truncated)
+            else:  # a real-time robot ran an older command: learn the transition it made
+                action = learner.step(event.reward, obs, event.terminated, event.truncated, executed=executed)
+                self.counts["executed_other"] += 1
             self._check_weights()
             self.counts["steps"] += 1
             self.episode_steps += 1
@@ -237,7 +256,25 @@ class Task:
         self._last_obs = obs
         if action is None:
             return None
+        self._remember_sent(event.step, action)
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
+
+    def _executed_action(self, event: Event) -> int | None:
+        """The action a step event says the robot executed (`executed`: the step of the command it
+        ran), when it is not the one the learner returned last; None when it is, or unnamed.
+        ValueError if the episode had no command for that step."""
+        if event.executed is None or not self._sent:
+            return None
+        if event.executed not in self._sent:
+            raise ValueError(f"the step names executed command {event.executed} of episode {event.episode}, "
+                             "but no command was sent for that step")
+        action = self._sent[event.executed]
+        return None if action == self._sent[next(reversed(self._sent))] else action
+
+    def _remember_sent(self, step: int, action: int) -> None:
+        self._sent[step] = int(action)
+        if len(self._sent) > _SENT_KEPT:
+            del self._sent[next(iter(self._sent))]
 
     def _check_weights(self) -> None:
         """After a learning call: Diverged if the learner's weights are no longer finite. Only
@@ -280,6 +317,8 @@ class Task:
         self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
         self.episode_start, self.episode_kind = event.info.get("pose"), "evaluation"
         self._last_obs = obs
+        self._sent.clear()
+        self._remember_sent(event.step, action)
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
 
     def _end_episode(self, success: bool, truncated: bool, keep: bool = True) -> None:
@@ -383,6 +422,7 @@ class Task:
             "preset": self.preset.get("name"), "preset_entry": self.preset.get("entry"),
             "settings": self.settings.model_dump(mode="json"), "seed": self.seed,
             "state": "diverged" if self.divergence is not None else "learning" if self.learning_on else "stopped",
+            "mode": self.mode,
             "divergence": self.divergence,
             "robot_alive": robot_alive, "created": self.created, "last_step_at": self.last_step_at,
             "restored_from": self.restored, "dropped": dict(drops),

@@ -57,10 +57,12 @@ class RobotWorld:
                       evaluation=bool(self.info.get("evaluation", False)))
         return event, self.side.sensors(obs)
 
-    def act(self, body: Mapping[str, Any]) -> list[Message]:
+    def act(self, body: Mapping[str, Any], executed: int | None = None) -> list[Message]:
         """Execute a motor command's fields; the messages that follow, in order. After the last step
         of an episode: its step event, episode_end, and the next episode's start. ValueError if
-        the command names no action this world takes (nothing happens then)."""
+        the command names no action this world takes (nothing happens then). `executed`: the step
+        that the command answered, which the step event names (a real-time robot's; None: lockstep,
+        the step before)."""
         action = self.side.motor.action(body)
         if not self.side.env.action_space.contains(action):
             raise ValueError(f"action {action!r} is outside this world's {self.side.env.action_space}")
@@ -69,7 +71,8 @@ class RobotWorld:
         self.steps_total += 1
         info = jsonable_info(self.info)
         messages: list[Message] = [(Event(self.robot_id, "step", self.episode, self.step, float(reward),
-                                          bool(terminated), bool(truncated), info), self.side.sensors(obs))]
+                                          bool(terminated), bool(truncated), info, executed=executed),
+                                    self.side.sensors(obs))]
         if terminated or truncated:
             success = bool(info.get("success", terminated and reward > 0))
             self.episodes_done += 1
