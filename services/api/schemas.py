@@ -32,7 +32,11 @@ class _TaskCreateBase(BaseModel):
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     agent_id: Id | None = None
     sim_id: Id | None = None
-    mode: Literal["lockstep", "realtime"] | None = None
+    mode: Literal["lockstep", "realtime"] | None = Field(
+        None, description="how the robot steps: 'lockstep' (each step waits for the command answering the one "
+                          "before) or 'realtime' (steps at its own rate with the newest command, naming it in "
+                          "the step event's `executed`); a simulated robot runs in it (default: the simulator's "
+                          "ENACT_SIM_MODE), a robot from outside declares it (default 'lockstep')")
     checkpoint_id: Annotated[str, Field(max_length=128)] | None = None
     resume: Literal["latest"] | None = None
     learning: bool | None = Field(None, description="false: start with learning off, e.g. to evaluate a checkpoint; "
@@ -82,10 +86,20 @@ class TaskStatus(BaseModel):
     training_episodes: int
     evaluation_episodes: int
     warmup_episodes: int
-    training_success_rate: float | None = Field(description="success share of the last 100 training episodes "
-                                                            "(the exploring training policy)")
-    greedy_success_rate: float | None = Field(description="success share of the last evaluation episodes (the "
-                                                          "test policy, learning off); null until the first")
+    mode: Literal["lockstep", "realtime"] = Field(
+        "lockstep", description="how the robot steps (see POST /tasks `mode`); for a simulated robot, the mode "
+                                "its simulator runs it in")
+    training_success_rate: float | None = Field(description="TRAINING policy: success share of the last 100 "
+                                                            "training episodes, acting with the exploring (softmax) "
+                                                            "policy while learning; it can stay near random "
+                                                            "while the greedy policy improves. null until the first")
+    greedy_success_rate: float | None = Field(description="GREEDY (test) policy: success share of the last "
+                                                          "`greedy_window` evaluation episodes, acted with the test "
+                                                          "policy and learning off: the blocks of `eval_episodes` "
+                                                          "every `eval_every` training episodes, episodes a robot "
+                                                          "announces with `evaluation`, and every episode while "
+                                                          "learning is off. null until the first; this is the one "
+                                                          "that measures what has been learned")
     greedy_window: int
     dropped: dict[str, int]
     simulated_by: str | None = Field(None, description="the simulator that runs the robot spawned for this task; "
