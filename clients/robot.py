@@ -12,7 +12,8 @@ the wire format (`clients/wire.py`), so it runs with numpy, eclipse-zenoh and Op
 
 `begin` and `step` publish one step (the event, then one sample per stream) and, in lockstep,
 wait for the command that answers it. `send_*` variants publish without waiting (real-time use:
-read `latest_command()` at your own control rate).
+at your own control rate, take `latest()`, the newest command of the episode and the step it
+answered, execute it, and name that step in the next `send_step(..., executed=step)`).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ class RobotLink:
         self._streams: dict[str, zenoh.Publisher] = {}
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._latest: wire.MotorCommand | None = None
+        self._newest: wire.MotorCommand | None = None  # the newest command of the current episode
         self._lock = threading.Lock()
         self._motor = self.session.declare_subscriber(wire.motor_key(robot_id), self._on_motor)
         self._token = self.session.liveliness().declare_token(wire.robot_token_key(robot_id))
@@ -87,12 +89,13 @@ class RobotLink:
         self._publish(wire.Event(self.robot_id, "episode_start", self.episode, 0, info=info or {}), sensors)
 
     def send_step(self, sensors: Mapping[str, np.ndarray], reward: float, terminated: bool = False,
-                  truncated: bool = False, info: dict[str, Any] | None = None) -> None:
+                  truncated: bool = False, info: dict[str, Any] | None = None, executed: int | None = None) -> None:
+        """`executed` (real-time): the step whose command the robot ran to reach this step (None: the step before)."""
         if self.episode < 0:
             raise RuntimeError("call begin() before step()")
         self.step_index += 1
         self._publish(wire.Event(self.robot_id, "step", self.episode, self.step_index, float(reward),
-                                 terminated, truncated, info or {}), sensors)
+                                 terminated, truncated, info or {}, executed=executed), sensors)
         if terminated or truncated:
             end = wire.Event(self.robot_id, "episode_end", self.episode, self.step_index, float(reward),
                              terminated, truncated, info or {})
@@ -109,6 +112,9 @@ class RobotLink:
             return None
         with self._lock:
             self._latest = command
+            if command.episode == self.episode and command.step <= self.step_index and (
+                    self._newest is None or self._newest.episode != self.episode or command.step >= self._newest.step):
+                self._newest = command
         return command
 
     def wait_command(self, timeout: float | None = None) -> dict[str, Any]:
@@ -141,6 +147,16 @@ class RobotLink:
                 break
         with self._lock:
             return None if self._latest is None else self._latest.body
+
+    def latest(self) -> tuple[int, dict[str, Any]] | None:
+        """Real-time use: (the step it answered, body) of the newest command of the current episode,
+        None before the episode's first; send that step as the next step's `executed`."""
+        self.latest_command()  # drains the queue
+        with self._lock:
+            newest = self._newest
+        if newest is None or newest.episode != self.episode:
+            return None
+        return newest.step, newest.body
 
     def begin(self, sensors: Mapping[str, np.ndarray], info: dict[str, Any] | None = None) -> dict[str, Any]:
         self.send_begin(sensors, info)
