@@ -22,6 +22,8 @@ def _family(name: str, kind: str, help_text: str, samples: Iterable[tuple[dict[s
 def render_metrics(control: ControlPlane) -> str:
     agents, sims = control.agent_status(), control.sim_status()
     tasks = [(a["agent_id"], t) for a in agents for t in a["tasks"]]
+    # a simulated robot runs in its simulator's mode (GET /tasks says the same)
+    sim_modes = {(w.get("task_id"), w.get("robot_id")): w.get("mode") for s in sims for w in s.get("robots", [])}
     drops = [({"service": "agent", "instance": a["agent_id"], "reason": d["reason"], "robot": d["robot"]}, d["count"])
              for a in agents for d in a["drops"]]
     drops += [({"service": "sim", "instance": s["sim_id"], "reason": d["reason"], "robot": d["robot"]}, d["count"])
@@ -50,6 +52,12 @@ def render_metrics(control: ControlPlane) -> str:
                      "Success share of the last evaluation episodes (test policy, learning off)",
                      [sample for sample, (_, t) in zip(per_task("greedy_success_rate"), tasks)
                       if t["greedy_success_rate"] is not None])
+    lines += _family("enact_task_executed_other_total", "counter", "Real-time steps learned with an older command "
+                     "the robot executed than the last one sent",
+                     [(sample, t.get("executed_other", 0)) for (sample, _), (_, t) in zip(per_task("steps"), tasks)])
+    lines += _family("enact_task_realtime", "gauge", "1 for a task whose robot steps in real time, 0 in lockstep",
+                     [({"task": t["id"]}, 1 if sim_modes.get((t["id"], t["robot_id"]), t.get("mode")) == "realtime" else 0)
+                      for _, t in tasks])
     lines += _family("enact_task_learning", "gauge", "1 while learning is on",
                      [({"task": t["id"]}, 1 if t["state"] == "learning" else 0) for _, t in tasks])
     lines += _family("enact_task_diverged", "gauge", "1 once a non-finite value stopped learning (last good "

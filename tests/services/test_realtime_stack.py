@@ -38,8 +38,17 @@ def test_realtime_steps_name_the_executed_command_and_tasks_report_their_mode(cl
         assert wait_until(lambda: client.get(f"/tasks/{task['id']}").json()["steps"] >= 20, what="learned steps")
         assert client.get(f"/tasks/{task['id']}").json()["mode"] == "realtime"
         lockstep = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-lx", "mode": "lockstep"}).json()
+        stack.settings.sim_mode = "realtime"  # a task that names no mode gets the simulator's
+        default = client.post("/tasks", json={"kind": "docking", "robot_id": "nao-dx"}).json()
         modes = {t["robot_id"]: t["mode"] for t in client.get("/tasks").json()}
-        assert modes == {"nao-rx": "realtime", "nao-lx": "lockstep"} and lockstep["mode"] == "lockstep"
+        assert modes == {"nao-rx": "realtime", "nao-lx": "lockstep", "nao-dx": "realtime"}
+        assert lockstep["mode"] == "lockstep" and default["mode"] == "realtime"
+        assert client.get(f"/tasks/{default['id']}").json()["mode"] == "realtime"
+        metrics = client.get("/metrics").text
+        assert f'enact_task_realtime{{task="{task["id"]}"}} 1' in metrics
+        assert f'enact_task_realtime{{task="{default["id"]}"}} 1' in metrics
+        assert f'enact_task_realtime{{task="{lockstep["id"]}"}} 0' in metrics
+        assert "enact_task_executed_other_total{" in metrics
     finally:
         sub.undeclare()
         session.close()
