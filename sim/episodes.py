@@ -75,6 +75,13 @@ def start_seed(kind: str, index: int, seed: int, starts: str = "training", test_
     return int(np.random.SeedSequence([int(seed), _STREAM_OF_KIND[kind], int(index)]).generate_state(1)[0])
 
 
+def evaluation_due(training_done: int, evaluation_done: int, every: int, block: int) -> bool:
+    """Whether the next episode is an evaluation one: a block of `block` after every `every`
+    training episodes (0: never). The one rule, for a simulated robot's schedule and for the agent
+    that schedules the evaluations of a robot that does not announce its own."""
+    return bool(every) and evaluation_done < (training_done // every) * block
+
+
 class EpisodePlan(Protocol):
     """What a world makes of each episode (the default plan: nothing)."""
 
@@ -134,8 +141,8 @@ class EpisodeSchedule(gym.Wrapper):
             return "evaluation", self.done["evaluation"]
         if self.done["warmup"] < self.warmup_episodes:
             return "warmup", self.done["warmup"]
-        every, block = self.config.eval_every, self.config.eval_episodes
-        if every and self.done["evaluation"] < (self.done["training"] // every) * block:
+        if evaluation_due(self.done["training"], self.done["evaluation"], self.config.eval_every,
+                          self.config.eval_episodes):
             return "evaluation", self.done["evaluation"]
         return "training", self.done["training"]
 

@@ -11,7 +11,11 @@ Episodes are of three kinds, and counted apart:
   learns nothing);
 * evaluation episodes, which the robot announces with `evaluation` on episode_start, and every
   episode while learning is off: the learner acts with its test policy and learns nothing. The
-  greedy success rate is measured on the last `greedy_window` of them;
+  greedy success rate is measured on the last `greedy_window` of them. A robot that keeps no
+  schedule of its own (it never announced an evaluation episode, and labels no episode with
+  `info.episode_kind` as a simulated robot does) gets one from the agent, by the same rule
+  (`sim.episodes.evaluation_due`): a block of `eval_episodes` after every `eval_every` training
+  episodes, from the robot's own starts;
 * training episodes, all others: the training success rate is measured on the last 100. With the
   settings' `train_episodes`, learning turns off after that many (`trained`).
 Every finished episode is one of three outcomes, counted apart: a success (`info.success`, or a
@@ -55,6 +59,7 @@ from pydantic import BaseModel
 from agent.base import Diverged, StateDict, state_finite
 from clients.wire import Event, Rejected, SensorSample
 from services.tasks.kind import AgentSide, TaskKind
+from sim.episodes import evaluation_due
 
 _MAX_PENDING = 8  # partial steps kept while waiting for their other halves
 EPISODE_LOG = 20_000  # finished episodes kept for GET /tasks/{id}/episodes
@@ -106,6 +111,7 @@ class Task:
     _lost_episode: int | None = None  # declared lost with the robot: its late steps are stale
     _seqs: dict[str, int] = field(default_factory=dict)  # key -> the last seq accepted on it
     _sent: dict[int, int] = field(default_factory=dict)  # step -> the action sent for it, in the open episode
+    _robot_schedules: bool = False  # the robot announces (or labels) its evaluation episodes itself
 
     def __post_init__(self) -> None:
         window = int(getattr(self.settings, "eval_episodes", 20))
@@ -228,7 +234,8 @@ class Task:
                 self._end_episode(success=False, truncated=True)
             if done:
                 return None
-            evaluation = event.evaluation or not self.learning_on
+            scheduled = self._agent_evaluates(event)  # (also notes a robot that keeps its own schedule)
+            evaluation = event.evaluation or not self.learning_on or scheduled
             learner.learning = self.learning_on and not evaluation
             warmup = bool(getattr(learner, "warming_up", False)) and learner.learning
             action = learner.begin_episode(obs)
@@ -258,6 +265,17 @@ class Task:
             return None
         self._remember_sent(event.step, action)
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
+
+    def _agent_evaluates(self, event: Event) -> bool:
+        """For a robot without a schedule of its own: whether the episode it starts is due to be an
+        evaluation episode (a block of eval_episodes after every eval_every training episodes)."""
+        if event.evaluation or "episode_kind" in event.info:
+            self._robot_schedules = True
+        if self._robot_schedules:
+            return False
+        every = int(getattr(self.settings, "eval_every", 0) or 0)
+        block = int(getattr(self.settings, "eval_episodes", 0) or 0)
+        return evaluation_due(self.counts["training_episodes"], self.counts["evaluation_episodes"], every, block)
 
     def _executed_action(self, event: Event) -> int | None:
         """The action a step event says the robot executed (`executed`: the step of the command it
