@@ -11,7 +11,11 @@ Episodes are of three kinds, and counted apart:
   learns nothing);
 * evaluation episodes, which the robot announces with `evaluation` on episode_start, and every
   episode while learning is off: the learner acts with its test policy and learns nothing. The
-  greedy success rate is measured on the last `greedy_window` of them;
+  greedy success rate is measured on the last `greedy_window` of them. A robot that keeps no
+  schedule of its own (it never announced an evaluation episode, and labels no episode with
+  `info.episode_kind` as a simulated robot does) gets one from the agent, by the same rule
+  (`sim.episodes.evaluation_due`): a block of `eval_episodes` after every `eval_every` training
+  episodes, from the robot's own starts;
 * training episodes, all others: the training success rate is measured on the last 100. With the
   settings' `train_episodes`, learning turns off after that many (`trained`).
 Every finished episode is one of three outcomes, counted apart: a success (`info.success`, or a
@@ -37,6 +41,12 @@ After the robot's liveliness token vanished mid-episode, the rest of that episod
 steps are dropped (`stale_episode`) until the next episode_start. Sequence numbers must grow per
 key (`stale_seq`); an episode_start is never stale and forgets the robot's counters, since a
 robot that restarts counts from 1 again and begins with one.
+
+In real-time mode (`mode`), a robot steps at its own rate with the newest command it holds, which
+may answer an older step than the last one: its step event names the command it executed
+(`executed`, the step that command answered), and the transition is learned with that command's
+action, not with the last one sent (`executed_other` counts those steps). Without `executed`, the
+step followed the command that answered the step before it (lockstep).
 The agent service and the in-process experiments drive the same `Task`.
 """
 
@@ -53,12 +63,15 @@ from pydantic import BaseModel
 from agent.base import Diverged, StateDict, state_finite
 from clients.wire import Event, Rejected, SensorSample
 from services.tasks.kind import AgentSide, TaskKind
+from sim.episodes import evaluation_due
 
 _MAX_PENDING = 8  # partial steps kept while waiting for their other halves
 EPISODE_LOG = 20_000  # finished episodes kept for GET /tasks/{id}/episodes
 TRAINING_WINDOW = 100  # training episodes behind training_success_rate
 COUNTERS = ("steps", "episodes", "successes", "training_episodes", "training_successes", "evaluation_episodes",
-            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes", "failed_episodes", "divergences")
+            "evaluation_successes", "warmup_episodes", "truncated_episodes", "lost_episodes", "failed_episodes", "divergences",
+            "executed_other")
+_SENT_KEPT = 1024  # commands of the open episode remembered for a step event's `executed`
 
 
 @dataclass
@@ -78,6 +91,7 @@ class Task:
     preset: dict[str, Any] = field(default_factory=dict)  # name, entry, figure, command of the preset used
     created: float = field(default_factory=time.time)
     learning_on: bool = True  # the operator's switch (stop / resume)
+    mode: str = "lockstep"  # how the robot steps: lockstep, or realtime (its steps name the command they executed)
     restored: str | None = None
     last_step_at: float | None = None
     trained: bool = False  # set when the settings' train_episodes are done; the service checkpoints then
@@ -102,6 +116,8 @@ class Task:
     _good: StateDict | None = None  # the learner's last finite state, restored when it diverges
     _lost_episode: int | None = None  # declared lost with the robot: its late steps are stale
     _seqs: dict[str, int] = field(default_factory=dict)  # key -> the last seq accepted on it
+    _sent: dict[int, int] = field(default_factory=dict)  # step -> the action sent for it, in the open episode
+    _robot_schedules: bool = False  # the robot announces (or labels) its evaluation episodes itself
 
     def __post_init__(self) -> None:
         window = int(getattr(self.settings, "eval_episodes", 20))
@@ -163,7 +179,10 @@ class Task:
             if key[0] == episode and ev is not None and ev.type == "step" and (ev.terminated or ev.truncated) \
                     and (self._last_key is None or key > self._last_key):
                 del self._pending[key]
-                self._step(ev, obs=self._last_obs)
+                try:
+                    self._step(ev, obs=self._last_obs)
+                except ValueError:  # e.g. `executed` names no command sent: the next start truncates it
+                    pass
                 self._last_key, self._last_motor = key, None
                 return
 
@@ -221,17 +240,24 @@ class Task:
                 self._end_episode(success=False, truncated=True)
             if done:
                 return None
-            evaluation = event.evaluation or not self.learning_on
+            scheduled = self._agent_evaluates(event)  # (also notes a robot that keeps its own schedule)
+            evaluation = event.evaluation or not self.learning_on or scheduled
             learner.learning = self.learning_on and not evaluation
             warmup = bool(getattr(learner, "warming_up", False)) and learner.learning
             action = learner.begin_episode(obs)
             self._check_weights()
+            self._sent.clear()
             self.episode_open, self.episode, self.episode_return, self.episode_steps = True, event.episode, 0.0, 0
             self.episode_start = event.info.get("pose")
             self.episode_kind = "evaluation" if evaluation else "warmup" if warmup else "training"
             self._episode_saw = self._sees(obs)
         else:
-            action = learner.step(event.reward, obs, event.terminated, event.truncated)
+            executed = self._executed_action(event)  # ValueError before anything is learned
+            if executed is None:
+                action = learner.step(event.reward, obs, event.terminated, event.truncated)
+            else:  # a real-time robot ran an older command: learn the transition it made
+                action = learner.step(event.reward, obs, event.terminated, event.truncated, executed=executed)
+                self.counts["executed_other"] += 1
             self._check_weights()
             self._episode_saw = self._episode_saw or self._sees(obs)
             self.counts["steps"] += 1
@@ -245,11 +271,40 @@ class Task:
         self._last_obs = obs
         if action is None:
             return None
+        self._remember_sent(event.step, action)
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
 
     def _sees(self, obs: np.ndarray) -> bool:
         """False only for an all-zero observation of a kind that warns about them."""
         return self.side.zero_input_hint is None or bool(np.any(obs))
+
+    def _agent_evaluates(self, event: Event) -> bool:
+        """For a robot without a schedule of its own: whether the episode it starts is due to be an
+        evaluation episode (a block of eval_episodes after every eval_every training episodes)."""
+        if event.evaluation or "episode_kind" in event.info:
+            self._robot_schedules = True
+        if self._robot_schedules:
+            return False
+        every = int(getattr(self.settings, "eval_every", 0) or 0)
+        block = int(getattr(self.settings, "eval_episodes", 0) or 0)
+        return evaluation_due(self.counts["training_episodes"], self.counts["evaluation_episodes"], every, block)
+
+    def _executed_action(self, event: Event) -> int | None:
+        """The action a step event says the robot executed (`executed`: the step of the command it
+        ran), when it is not the one the learner returned last; None when it is, or unnamed.
+        ValueError if the episode had no command for that step."""
+        if event.executed is None or not self._sent:
+            return None
+        if event.executed not in self._sent:
+            raise ValueError(f"the step names executed command {event.executed} of episode {event.episode}, "
+                             "but no command was sent for that step")
+        action = self._sent[event.executed]
+        return None if action == self._sent[next(reversed(self._sent))] else action
+
+    def _remember_sent(self, step: int, action: int) -> None:
+        self._sent[step] = int(action)
+        if len(self._sent) > _SENT_KEPT:
+            del self._sent[next(iter(self._sent))]
 
     def _check_weights(self) -> None:
         """After a learning call: Diverged if the learner's weights are no longer finite. Only
@@ -293,6 +348,8 @@ class Task:
         self.episode_start, self.episode_kind = event.info.get("pose"), "evaluation"
         self._episode_saw = self._sees(obs)
         self._last_obs = obs
+        self._sent.clear()
+        self._remember_sent(event.step, action)
         return {"episode": event.episode, "step": event.step, "body": self.side.motor.body(action)}
 
     def _end_episode(self, success: bool, truncated: bool, keep: bool = True) -> None:
@@ -405,6 +462,7 @@ class Task:
             "preset": self.preset.get("name"), "preset_entry": self.preset.get("entry"),
             "settings": self.settings.model_dump(mode="json"), "seed": self.seed,
             "state": "diverged" if self.divergence is not None else "learning" if self.learning_on else "stopped",
+            "mode": self.mode,
             "divergence": self.divergence,
             "robot_alive": robot_alive, "created": self.created, "last_step_at": self.last_step_at,
             "restored_from": self.restored, "dropped": dict(drops),
