@@ -216,6 +216,10 @@ class AgentService:
             if task is not None:
                 task.robot_lost()
         else:
+            if robot in self.alive_robots:
+                # the same token seen again (directly and through the router): nothing came back, and
+                # resetting now would drop the event that waits for its sensor sample
+                return
             self.alive_robots.add(robot)
             task = self.by_robot.get(robot)
             if task is not None:

@@ -116,6 +116,7 @@ class Task:
     _good: StateDict | None = None  # the learner's last finite state, restored when it diverges
     _lost_episode: int | None = None  # declared lost with the robot: its late steps are stale
     _seqs: dict[str, int] = field(default_factory=dict)  # key -> the last seq accepted on it
+    _robot_gone: bool = False  # its liveliness token vanished and has not come back yet
     _sent: dict[int, int] = field(default_factory=dict)  # step -> the action sent for it, in the open episode
     _robot_schedules: bool = False  # the robot announces (or labels) its evaluation episodes itself
 
@@ -406,10 +407,15 @@ class Task:
         self._pending.clear()
         self._last_key = None
         self._seqs.clear()  # a new session of the robot counts from 1 again
+        self._robot_gone = True
 
     def robot_returned(self) -> None:
         """The robot's liveliness token is back: whatever it sends next starts afresh (but the rest
-        of an episode declared lost stays stale)."""
+        of an episode declared lost stays stale). A token seen for the first time, or again without
+        having gone, changes nothing: it may arrive after the robot's first messages."""
+        if not self._robot_gone:
+            return
+        self._robot_gone = False
         self._pending.clear()
         self._last_key = None
         self._seqs.clear()
