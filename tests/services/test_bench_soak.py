@@ -17,9 +17,8 @@ def test_growth_per_is_the_least_squares_slope():
 
 
 def test_rss_is_the_resident_memory_and_follows_an_allocation():
+    import mmap
     import os
-
-    import numpy as np
 
     def statm_kib() -> int:  # another kernel view of the same figure: resident pages x page size
         with open("/proc/self/statm") as statm:
@@ -27,10 +26,16 @@ def test_rss_is_the_resident_memory_and_follows_an_allocation():
 
     assert abs(rss_kib(os.getpid()) - statm_kib()) < 2_048
     before = rss_kib(os.getpid())
-    block = np.ones(64 * 2**20 // 8)  # 64 MiB, every page written
+    # 64 MiB of fresh anonymous pages, every page written: mapped here rather than by the allocator,
+    # which may hand back memory that an earlier test freed and that is still resident
+    size = 64 * 2**20
+    block = mmap.mmap(-1, size)
+    for offset in range(0, size, mmap.PAGESIZE):
+        block[offset] = 1
     grown = rss_kib(os.getpid()) - before
     assert 0.9 * 65_536 < grown < 1.1 * 65_536 + 2_048, grown
-    del block
+    block.close()
+    assert rss_kib(os.getpid()) - before < 0.1 * 65_536  # and unmapped, it is gone again
 
 
 def test_short_soak_counts_junk_bounds_autosaves_and_checkpoints_the_whole_run(tmp_path):
