@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from agent.base import Diverged, StateDict, check_state_dict, load_rng_state, rng_state
+from agent import docking_kernels as kernels
 
 
 class DockingConfig(BaseModel):
@@ -250,7 +251,7 @@ class DockingAgent:
     """
 
     def __init__(self, config: DockingConfig, seed: int = 0, *, n_inputs: int = 320, n_actions: int = 4,
-                 image_width: int = 32, mirror_actions: tuple[int, ...] = ()) -> None:
+                 image_width: int = 32, mirror_actions: tuple[int, ...] = (), compiled: bool = True) -> None:
         if not isinstance(config, DockingConfig):
             raise ValueError(f"config must be a DockingConfig, got {type(config).__name__}")
         for name, size in (("n_inputs", n_inputs), ("n_actions", n_actions), ("image_width", image_width)):
@@ -262,6 +263,9 @@ class DockingAgent:
         if config.mirror and n_inputs % image_width:
             raise ValueError(f"image_width must divide n_inputs = {n_inputs}, got {image_width}")
         self.config = config
+        # The compiled kernels (agent.docking_kernels) or the numpy reference: the same arithmetic,
+        # bit for bit; the reference is kept readable and is what the kernels are tested against.
+        self.compiled = bool(compiled)
         self.n_inputs, self.n_actions, self.image_width = int(n_inputs), int(n_actions), int(image_width)
         self.learning = True
         self.rng = np.random.default_rng(seed)  # weights, training actions, the warm-up's k-means
@@ -319,9 +323,7 @@ class DockingAgent:
         if terminated:
             next_action, v_next = None, 0.0
         else:
-            s_next = features(self.W, I_next, self.config.beta_s)
-            next_action = self._draw(s_next)
-            v_next = value(self.Q, s_next, next_action)
+            next_action, v_next = self._act_valued(I_next)
         if self.learning and not self._in_warmup_episode:
             self._learn(self._pending_input, self._pending_action, reward, v_next)
             if self.mirror_actions:
@@ -391,6 +393,8 @@ class DockingAgent:
 
     def weights_finite(self) -> bool:
         """W, Q and the traces are finite (a few microseconds: checked after every learning step)."""
+        if self.compiled:
+            return bool(kernels.all_finite(self.W, self.Q, self.trace_Q))
         return bool(np.isfinite(self.W).all() and np.isfinite(self.Q).all() and np.isfinite(self.trace_Q).all())
 
     def hyperparameters(self) -> dict[str, Any]:
@@ -431,9 +435,14 @@ class DockingAgent:
                 self.init_features_from_views(views)
 
     def _check_obs(self, obs: np.ndarray) -> np.ndarray:
-        I = np.asarray(obs, dtype=np.float64)
+        I = np.ascontiguousarray(obs, dtype=np.float64)  # (the kernels take contiguous arrays)
         if I.shape != (self.n_inputs,):
             raise ValueError(f"observation shape {I.shape}, expected ({self.n_inputs},)")
+        if self.compiled:
+            finite, I = kernels.checked_input(I, self.config.normalize_input)
+            if not finite:
+                raise ValueError("observation contains NaN or inf")
+            return I
         if not np.isfinite(I).all():
             raise ValueError("observation contains NaN or inf")
         if self.config.normalize_input:
@@ -447,21 +456,55 @@ class DockingAgent:
             return sample_action(action_probs(self.Q, s, self.config.beta_a_train), self.rng)
         return sample_action(action_probs(self.Q, s, self.config.beta_a_test), self.eval_rng)
 
+    def _act_valued(self, I: np.ndarray) -> tuple[int, float]:
+        """The action drawn for input I and its value v = Q_a . s (Eq. 3.1-3.5)."""
+        c = self.config
+        if not self.compiled:
+            s = features(self.W, I, c.beta_s)
+            action = self._draw(s)
+            return action, value(self.Q, s, action)
+        rng, beta_a = (self.rng, c.beta_a_train) if self.learning else (self.eval_rng, c.beta_a_test)
+        action, v = kernels.act(self.W, self.Q, I, c.beta_s, beta_a, rng.random())
+        return int(action), float(v)
+
     def _act(self, I: np.ndarray) -> int:
-        return self._draw(features(self.W, I, self.config.beta_s))
+        return self._act_valued(I)[0]
 
     def _learn_mirrored(self, reward: float, I_next: np.ndarray, next_action: int | None) -> None:
         """The one-step update of the pending transition's mirror image (config.mirror)."""
         c, width = self.config, self.image_width
-        I = mirror_input(self._pending_input, width)
+        mirror = kernels.mirrored if self.compiled else mirror_input
+        I = mirror(self._pending_input, width)
         action = self.mirror_actions[self._pending_action]
         v_next = 0.0
         if next_action is not None:
-            s_next = features(self.W, mirror_input(I_next, width), c.beta_s)
-            v_next = value(self.Q, s_next, self.mirror_actions[next_action])
+            I_next_mirrored, next_mirrored = mirror(I_next, width), self.mirror_actions[next_action]
+            if self.compiled:
+                v_next = float(kernels.value_of(self.W, self.Q, I_next_mirrored, c.beta_s, next_mirrored))
+            else:
+                v_next = value(self.Q, features(self.W, I_next_mirrored, c.beta_s), next_mirrored)
         self._learn(I, action, reward, v_next, traces=False)
 
     def _learn(self, I: np.ndarray, action: int, reward: float, v_next: float, traces: bool = True) -> None:
+        if not self.compiled:
+            return self._learn_reference(I, action, reward, v_next, traces)
+        c = self.config
+        factor = rate_factor(self.episodes_learned - 1, c.lr_decay_start, c.lr_decay_trials, c.lr_final)
+        use_traces = c.trace_lambda > 0.0 and traces
+        status, delta, v = kernels.learn(self.W, self.Q, self.trace_Q, I, int(action), float(reward), float(v_next),
+                                         c.gamma, c.lr_q * factor, c.lr_w * factor, c.beta_s, c.rule == "nonlocal",
+                                         use_traces, c.gamma * c.trace_lambda)
+        if status == kernels.DELTA_NOT_FINITE:
+            raise Diverged(f"prediction error delta = {delta!r} (reward {reward!r}, v {v!r}, v' {v_next!r})")
+        if status == kernels.W_NOT_FINITE:
+            raise Diverged("the update of W is non-finite")
+        if status == kernels.UPDATE_NOT_FINITE:
+            raise Diverged("the update of Q or W is non-finite")
+        if traces:
+            self.last_delta = delta
+
+    def _learn_reference(self, I: np.ndarray, action: int, reward: float, v_next: float, traces: bool = True) -> None:
+        """The update in numpy, equation by equation; `agent.docking_kernels.learn` repeats it."""
         c = self.config
         factor = rate_factor(self.episodes_learned - 1, c.lr_decay_start, c.lr_decay_trials, c.lr_final)
         lr_q, lr_w = c.lr_q * factor, c.lr_w * factor

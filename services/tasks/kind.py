@@ -86,3 +86,6 @@ class TaskKind:
     # incomplete trial; None: the kind does not learn categories (a label is dropped, `no_categories`)
     labelled_trial: Callable[[OnlineLearner, Any], tuple[str, np.ndarray]] | None = None
     description: str = ""
+    # what an agent runs once before it is announced, so that no robot's first step waits on it
+    # (compiling the kind's learner kernels)
+    warm_up: Callable[[], None] | None = None

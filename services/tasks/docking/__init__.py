@@ -33,5 +33,12 @@ def preset_entry(params: Mapping[str, Any]) -> tuple[str, ...]:
     return (f"{scenario}-turns", scenario) if params.get("turn_actions") else (scenario,)
 
 
+def warm_up() -> None:
+    from agent.docking_kernels import warm_up as compile_kernels  # numba: only where an agent runs
+
+    compile_kernels()
+
+
 KIND = TaskKind(name="docking", contract=CONTRACT, settings=DockingSettings, make_agent=make_agent,
-                make_robot=make_robot, preset_entry=preset_entry, description=CONTRACT.description)
+                make_robot=make_robot, preset_entry=preset_entry, description=CONTRACT.description,
+                warm_up=warm_up)
