@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
@@ -69,6 +70,7 @@ REASONS = (
 )
 DTYPES = ("uint8", "int32", "int64", "float32", "float64")
 _WIRE_DTYPES = {name: np.dtype(name).newbyteorder("<") for name in DTYPES}  # the body is little-endian
+_DTYPE_NAMES = {np.dtype(name).newbyteorder(order): name for name in DTYPES for order in "<>="}  # either byte order
 ENCODINGS = ("raw", "png", "jpeg", "json")
 EVENT_TYPES = ("episode_start", "step", "episode_end")
 
@@ -140,13 +142,17 @@ def zenoh_options(mode: str = "peer", listen: Iterable[str] = (), connect: Itera
     return options
 
 
+_ASCII_ID = re.compile(r"[A-Za-z0-9._-]{1,64}")
+
+
 def valid_id(name: str) -> bool:
-    """Robot, agent and task ids are one key chunk: no '/', no wildcards, no '$', 1-64 chars."""
-    return (
-        isinstance(name, str)
-        and 0 < len(name) <= 64
-        and all(ch.isalnum() or ch in "-_." for ch in name)
-    )
+    """Robot, agent and task ids are one key chunk: no '/', no wildcards, no '$', 1-64 chars
+    (letters and digits, '-', '_', '.')."""
+    if not isinstance(name, str):
+        return False
+    if name.isascii():  # the common case, in one regex (an ASCII character is alphanumeric iff [A-Za-z0-9])
+        return _ASCII_ID.fullmatch(name) is not None
+    return 0 < len(name) <= 64 and all(ch.isalnum() or ch in "-_." for ch in name)
 
 
 def last_chunk(key: str, index: int = -1) -> str:
@@ -186,12 +192,14 @@ def _frame(header: dict[str, Any], body: bytes = b"") -> bytes:
     return line + b"\n" + body if body else line
 
 
-def split_frame(payload: bytes, max_bytes: int, schema: int = SCHEMA) -> tuple[dict[str, Any], bytes]:
+def split_frame(payload: bytes, max_bytes: int, schema: int = SCHEMA) -> tuple[dict[str, Any], bytes | memoryview]:
     """Parse the header line and check the common fields (`schema`: the one this kind of frame
-    carries, 1, or 2 for a step frame). Raises Rejected."""
+    carries, 1, or 2 for a step frame). The body is a view into `payload`, not a copy (a camera
+    frame is 57 KB). Raises Rejected."""
     if len(payload) > max_bytes:
         raise Rejected("oversized", f"{len(payload)} bytes > limit {max_bytes}")
-    line, _, body = payload.partition(b"\n")
+    newline = payload.find(b"\n")
+    line, body = (payload, b"") if newline < 0 else (payload[:newline], memoryview(payload)[newline + 1:])
     try:
         header = json.loads(line, parse_constant=_refuse_constant)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -253,9 +261,10 @@ class SensorSample:
 
 def _sensor_fields(array: np.ndarray, encoding: str) -> tuple[dict[str, Any], bytes]:
     """A sample's array fields (dtype, shape, encoding, and values for json) and its body."""
-    if array.dtype.name not in DTYPES:
+    name = _DTYPE_NAMES.get(array.dtype)  # (dtype.name costs ~8 us a call)
+    if name is None:
         raise ValueError(f"dtype {array.dtype} is not one of {DTYPES}")
-    fields: dict[str, Any] = {"dtype": array.dtype.name, "shape": list(array.shape), "encoding": encoding}
+    fields: dict[str, Any] = {"dtype": name, "shape": list(array.shape), "encoding": encoding}
     if encoding == "raw":
         return fields, np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")).tobytes()
     if encoding == "json":

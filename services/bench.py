@@ -173,27 +173,40 @@ class _NoSession:
         return type("Publisher", (), {"put": lambda self, payload: None, "undeclare": lambda self: None})()
 
 
-def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int = 5) -> dict[int, dict[str, float]]:
+def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int = 5,
+                learner_paths: bool = False) -> dict[Any, dict[str, float]]:
     """The cost of each protocol without Zenoh: µs per step for a robot to encode a step, and for an
     agent (AgentService's handlers, called as its worker calls them, learning included) to decode,
     validate, join and learn it and encode the command. `pairs` x ABBA blocks of `steps` each, a
     fresh task per block; the median and the minimum of the blocks (the minimum is the least
-    disturbed by other jobs on a shared machine)."""
+    disturbed by other jobs on a shared machine).
+
+    With `learner_paths`, the first protocol is measured again with the docking learner on its
+    numpy reference path (`DockingAgent.compiled = False`) in the same ABBA blocks, under the key
+    "reference": the compiled kernels' share of the step, side by side."""
     import tempfile
 
     from services.agent_service import AgentService
     from services.settings import Settings
+    from services.tasks import all_kinds
+
+    for kind in all_kinds():  # AgentService.start() does this; it is not started here
+        if kind.warm_up is not None:
+            kind.warm_up()
 
     agent = AgentService(Settings(checkpoint_dir=Path(tempfile.mkdtemp(prefix="enact-bench-")), zenoh_connect=[],
                                   zenoh_listen=[]), _NoSession())  # type: ignore[arg-type]
-    timings: dict[int, dict[str, list[float]]] = {p: {"encode_us": [], "decode_us": [], "agent_us": []} for p in protocols}
+    variants: list[Any] = [*protocols, "reference"] if learner_paths else list(protocols)
+    timings: dict[Any, dict[str, list[float]]] = {v: {"encode_us": [], "decode_us": [], "agent_us": []} for v in variants}
     decoders = {agent._on_step: lambda key, payload: wire.decode_step(payload, robot=wire.last_chunk(key, 3), max_bytes=1 << 22),
                 agent._on_event: lambda key, payload: wire.decode_event(payload, robot=wire.last_chunk(key, 3), max_bytes=1 << 22),
                 agent._on_sensor: lambda key, payload: wire.decode_sensor(payload, robot=wire.last_chunk(key, 3), stream="camera",
                                                                           max_bytes=1 << 22)}
-    for block, protocol in enumerate((protocols + protocols[::-1]) * pairs):
-        robot = f"bench-inproc-v{protocol}-{block}"
+    for block, variant in enumerate((variants + variants[::-1]) * pairs):
+        protocol = protocols[0] if variant == "reference" else variant
+        robot = f"bench-inproc-{variant}-{block}"
         agent._create({"kind": "docking", "robot_id": robot})
+        agent.by_robot[robot].side.learner.compiled = variant != "reference"
         seq, episode, step = wire.Sequencer(), 0, 0
         messages: list[tuple[Any, str, bytes]] = []
         started = time.perf_counter()
@@ -207,15 +220,15 @@ def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int 
                 messages.append((agent._on_sensor, wire.sensor_key(robot, "camera"), wire.encode_sensor(
                     robot, "camera", frame, seq=seq(), episode=episode, step=step)))
             episode, step = (episode + 1, 0) if end else (episode, step + 1)
-        timings[protocol]["encode_us"].append((time.perf_counter() - started) / steps * 1e6)
+        timings[variant]["encode_us"].append((time.perf_counter() - started) / steps * 1e6)
         started = time.perf_counter()
         for handler, key, payload in messages:  # the wire format alone: what the agent's handlers do first
             decoders[handler](key, payload)
-        timings[protocol]["decode_us"].append((time.perf_counter() - started) / steps * 1e6)
+        timings[variant]["decode_us"].append((time.perf_counter() - started) / steps * 1e6)
         started = time.perf_counter()
         for handler, key, payload in messages:
             handler(key, payload, None)
-        timings[protocol]["agent_us"].append((time.perf_counter() - started) / steps * 1e6)
+        timings[variant]["agent_us"].append((time.perf_counter() - started) / steps * 1e6)
         if agent.drops.as_list():
             raise RuntimeError(f"the in-process agent dropped messages: {agent.drops.as_list()}")
     return {p: {**{name: float(np.median(values)) for name, values in t.items()},
@@ -322,7 +335,13 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
         for protocol in order:
             sdk[protocol].append(_sdk_round_trip(agent_ep, frame, protocol, rpc, max(1, rounds // 2)))
 
-        in_process = _in_process(frame, protocols, max(50, rounds // 10))
+        in_process = _in_process(frame, protocols, max(50, rounds // 10), learner_paths=True)
+        reference = in_process["reference"]
+        result["learner_paths"] = {
+            "protocol": protocols[0], "compiled_agent_us": in_process[protocols[0]]["agent_us"],
+            "reference_agent_us": reference["agent_us"],
+            "compiled_over_reference": in_process[protocols[0]]["agent_us"] / reference["agent_us"],
+            "compiled_over_reference_min": in_process[protocols[0]]["agent_us_min"] / reference["agent_us_min"]}
         result["protocols"] = {}
         for protocol in protocols:
             trip = _percentiles(latency[protocol])
@@ -382,6 +401,10 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
     table.add_row("  the same, minimum of 10 blocks", *[
         f"{r['in_process']['encode_us_min']:.0f} / {r['in_process']['decode_us_min']:.0f} / "
         f"{r['in_process']['agent_us_min']:.0f}" for r in rows])
+    paths = result["learner_paths"]
+    table.add_row(f"  agent handles, docking learner compiled / numpy reference (v{paths['protocol']})",
+                  *[f"{paths['compiled_agent_us']:.0f} / {paths['reference_agent_us']:.0f} µs "
+                    f"({paths['compiled_over_reference']:.2f})"] * len(rows))
     table.add_row("SDK steps/s (1 robot)", *[f"{r['sdk']['steps_per_s']:,.0f}" for r in rows])
     for i, count in enumerate(robot_counts):
         table.add_row(f"steps/s, {count} robots", *[f"{r['throughput'][i]['steps_per_s']:,.0f}" for r in rows])
