@@ -15,7 +15,7 @@ COPY services ./services
 COPY clients ./clients
 COPY experiments ./experiments
 RUN pip install torch==2.13.0 && pip install . \
-    && cd / && python -c "from agent.docking_kernels import warm_up; warm_up()"  # numba compiles into its cache once
+    && cd / && python -c "from services.tasks.docking import warm_up; warm_up()"  # numba compiles into its cache once
 RUN useradd --create-home enact && mkdir -p /data/checkpoints && chown enact /data/checkpoints
 USER enact
 ENV ENACT_CHECKPOINT_DIR=/data/checkpoints

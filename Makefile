@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
-	$(BIN)/python -c 'from agent.docking_kernels import warm_up; warm_up()'  # numba's cache, once
+	$(BIN)/python -c 'from services.tasks.docking import warm_up; warm_up()'  # numba's cache, once
 	touch $(STAMP)
 
 setup: $(STAMP)

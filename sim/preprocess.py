@@ -24,6 +24,7 @@ from typing import Mapping
 
 import cv2
 import numpy as np
+from numba import njit
 
 from sim.docking_config import HsvRange
 
@@ -92,6 +93,48 @@ def colour_mask(rgb: np.ndarray, bands: Bands = RED_BANDS) -> np.ndarray:
     return mask
 
 
+# A frame's mask by table look-up: `colour_mask` of all 2^24 RGB colours, one bit each (2 MiB per
+# colour range), built once per range with colour_mask itself, so the masks are the same pixel for
+# pixel (tests/sim/test_preprocess.py). Converting and thresholding a 160 x 60 crop in OpenCV costs
+# ~40 us a frame on the agent's hot path; the look-up ~10 us.
+_COLOUR_TABLES: dict[Bands, np.ndarray] = {}
+
+
+def colour_table(bands: Bands = RED_BANDS) -> np.ndarray:
+    """Bit i (little-endian within its byte) says whether the colour r << 16 | g << 8 | b is kept."""
+    table = _COLOUR_TABLES.get(bands)
+    if table is None:
+        green, blue = np.meshgrid(np.arange(256, dtype=np.uint8), np.arange(256, dtype=np.uint8), indexing="ij")
+        plane = np.empty((256, 256, 3), np.uint8)
+        plane[..., 1], plane[..., 2] = green, blue
+        kept = np.empty((256, 256 * 256), bool)
+        for red in range(256):  # a plane of 65,536 colours at a time: no 50 MB image
+            plane[..., 0] = red
+            kept[red] = colour_mask(plane, bands).reshape(-1) > 0
+        table = _COLOUR_TABLES.setdefault(bands, np.packbits(kept.reshape(-1), bitorder="little"))
+    return table
+
+
+@njit(cache=True)
+def _mask_by_table(rgb, table):
+    mask = np.empty(rgb.shape[:2], np.uint8)
+    for y in range(rgb.shape[0]):
+        for x in range(rgb.shape[1]):
+            colour = (np.int64(rgb[y, x, 0]) << 16) | (np.int64(rgb[y, x, 1]) << 8) | np.int64(rgb[y, x, 2])
+            mask[y, x] = 255 if (table[colour >> 3] >> (colour & 7)) & 1 else 0
+    return mask
+
+
+def table_mask(rgb: np.ndarray, bands: Bands = RED_BANDS) -> np.ndarray:
+    """`colour_mask(rgb, bands)`, by look-up in `colour_table(bands)`."""
+    return _mask_by_table(rgb, colour_table(bands))
+
+
+def warm_up() -> None:
+    """Compile the look-up and build the default (red) table: ~0.2 s, not on a robot's first step."""
+    table_mask(np.zeros((2, 2, 3), np.uint8))
+
+
 def red_mask(rgb: np.ndarray) -> np.ndarray:
     """uint8 mask (255 = landmark red) of an RGB uint8 image."""
     return colour_mask(rgb, RED_BANDS)
@@ -121,7 +164,7 @@ def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask", color: 
         raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
     top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
     crop = frame[top:bottom, left:right]
-    mask = colour_mask(crop, _bands(color) if bands is None else bands)
+    mask = table_mask(crop, _bands(color) if bands is None else bands)
     if grey == "luminance":
         kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)  # colour-thresholded
         small = cv2.resize(kept, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)  # downsized
@@ -161,6 +204,7 @@ class DockingInput:
         self.roi, self.stream, self.grey = roi, stream, grey
         self.color = HsvRange() if color is None else color
         self.bands = _bands(self.color)
+        colour_table(self.bands)  # built now (~0.1 s), when the task is made, not on its first frame
 
     def __call__(self, samples: Mapping[str, np.ndarray]) -> np.ndarray:
         return docking_input(samples[self.stream], self.roi, self.grey, bands=self.bands)

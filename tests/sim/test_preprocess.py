@@ -145,3 +145,26 @@ def test_a_narrower_roi_spreads_the_same_blob_over_more_input_columns():
     frame[:] = 0
     frame[60:70, 4:12] = (230, 10, 10)  # near the frame's left edge: outside the narrow ROI
     assert docking_input(frame).sum() > 0 and docking_input(frame, centred_roi(0.5)).sum() == 0
+
+
+@pytest.mark.parametrize("color", [None, "blue", "wrapping"])
+def test_the_table_look_up_gives_opencvs_mask_pixel_for_pixel(color):
+    from sim.docking_config import HsvRange
+    from sim.preprocess import RED_BANDS, colour_mask, colour_table, table_mask
+
+    bands = {None: RED_BANDS, "blue": HsvRange(hue_min=200, hue_max=250).opencv_bands(),
+             "wrapping": HsvRange(hue_min=300, hue_max=40, saturation_min=0.3).opencv_bands()}[color]
+    assert colour_table(bands).shape == (1 << 21,)  # one bit per 24-bit colour
+    rng = np.random.default_rng(5)
+    kept = 0
+    for k in range(60):
+        height, width = rng.integers(1, 130, size=2)
+        frame = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        if k % 2:  # near the range's edges as well as anywhere
+            frame[::2] = rng.integers(0, 256, 3, dtype=np.uint8)
+        expected = colour_mask(frame, bands)
+        np.testing.assert_array_equal(table_mask(frame, bands), expected)
+        kept += int(expected.any())
+    assert kept > 10  # the frames did hit the range
+    crop = rng.integers(0, 256, (20, 40, 3), dtype=np.uint8)[:, ::2]  # not contiguous
+    np.testing.assert_array_equal(table_mask(crop, bands), colour_mask(crop, bands))

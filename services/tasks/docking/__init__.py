@@ -35,8 +35,10 @@ def preset_entry(params: Mapping[str, Any]) -> tuple[str, ...]:
 
 def warm_up() -> None:
     from agent.docking_kernels import warm_up as compile_kernels  # numba: only where an agent runs
+    from sim.preprocess import warm_up as prepare_preprocessing
 
     compile_kernels()
+    prepare_preprocessing()
 
 
 KIND = TaskKind(name="docking", contract=CONTRACT, settings=DockingSettings, make_agent=make_agent,
