@@ -188,7 +188,7 @@ class Sequencer:
 
 
 def _frame(header: dict[str, Any], body: bytes = b"") -> bytes:
-    line = json.dumps(header, separators=(",", ":"), allow_nan=False).encode()
+    line = _encode_json(header).encode()
     return line + b"\n" + body if body else line
 
 
@@ -201,7 +201,7 @@ def split_frame(payload: bytes, max_bytes: int, schema: int = SCHEMA) -> tuple[d
     newline = payload.find(b"\n")
     line, body = (payload, b"") if newline < 0 else (payload[:newline], memoryview(payload)[newline + 1:])
     try:
-        header = json.loads(line, parse_constant=_refuse_constant)
+        header = _decode_json(line.decode("utf-8"))  # the header is UTF-8 (docs/protocol.md)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Rejected("bad_json", f"header is not JSON: {exc}") from None
     except RecursionError:  # e.g. [[[[...]]]] 100,000 deep: the parser gives up, so do we
@@ -236,6 +236,12 @@ def _decoder(decode: Callable[..., Any]) -> Callable[..., Any]:
 
 def _refuse_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON")
+
+
+# One encoder and one decoder for every frame: json.dumps / json.loads with options build a new
+# one per call (~5 us of a step's budget).
+_encode_json = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_decode_json = json.JSONDecoder(parse_constant=_refuse_constant).decode
 
 
 def _int_field(header: dict[str, Any], name: str) -> int:
@@ -526,7 +532,7 @@ def encode_step(event: Event, sensors: Mapping[str, np.ndarray], *, seq: int,
         entries.append({"stream": stream, **fields, "bytes": len(body)})
         bodies.append(body)
     header["sensors"] = entries
-    line = json.dumps(header, separators=(",", ":"), allow_nan=False).encode()
+    line = _encode_json(header).encode()
     return b"".join([line, b"\n", *bodies])
 
 
