@@ -63,10 +63,14 @@ def test_docking_task_lifecycle_over_http(client, stack):
     assert re.search(rf'^enact_task_steps_total{{[^}}]*task="{tid}"[^}}]*}} \d+$', metrics, re.M)
     assert "enact_http_requests_total" in metrics
     # every answered step is in the latency histogram: every learned step but an episode's last was answered
-    answered = int(re.search(rf'^enact_task_step_latency_seconds_count{{[^}}]*task="{tid}"[^}}]*}} (\d+)$', metrics,
-                             re.M).group(1))
-    state = task_state(client, tid)
-    assert answered >= state["steps"] - state["episodes"] and state["step_latency"]["count"] >= answered, state
+    # (all three counts from one /metrics answer, one snapshot of the task: it keeps learning meanwhile)
+    def counted(name: str) -> int:
+        return int(re.search(rf'^{name}{{[^}}]*task="{tid}"[^}}]*}} (\d+)(\.0)?$', metrics, re.M).group(1))
+
+    answered = counted("enact_task_step_latency_seconds_count")
+    steps, episodes = counted("enact_task_steps_total"), counted("enact_task_episodes_total")
+    assert steps > 0 and answered >= steps - episodes, (answered, steps, episodes)
+    assert task_state(client, tid)["step_latency"]["count"] >= answered
     health = client.get("/healthz").json()
     assert health["status"] == "ok" and health["agents"] == ["agent-1"] and health["sims"] == ["sim-1"]
 
