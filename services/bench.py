@@ -166,6 +166,57 @@ def _sdk_round_trip(endpoint: str, frame: np.ndarray, protocol: int, rpc, rounds
     return stats
 
 
+def _sdk_pool(endpoint: str, frame: np.ndarray, protocol: int, rpc, robots: int, seconds: float) -> dict[str, Any]:
+    """`robots` robots through the SDK at once: one RobotLink (its own Zenoh session) per robot, each
+    on a thread of its own in lockstep, as a robot program would run it; pooled steps/s over
+    `seconds` after a warm-up."""
+    import threading
+
+    from clients.robot import RobotLink
+
+    links = [RobotLink(f"bench-sdkpool-v{protocol}-{robots}-{i}", connect=[endpoint], mode="peer", protocol=protocol,
+                       timeout=10) for i in range(robots)]
+    counts = [0] * robots
+    measuring, stop = threading.Event(), threading.Event()
+    errors: list[BaseException] = []
+
+    def drive(index: int, robot: RobotLink) -> None:
+        try:
+            robot.begin({"camera": frame})
+            while not stop.is_set():
+                truncated = robot.step_index + 1 >= EPISODE_STEPS
+                if robot.step({"camera": frame}, 0.0, truncated=truncated) is None:
+                    robot.begin({"camera": frame})
+                if measuring.is_set():
+                    counts[index] += 1
+        except BaseException as exc:  # noqa: BLE001 - reported below, after the other threads stop
+            errors.append(exc)
+
+    tasks = []
+    try:
+        _wait_alive(links[0].session, wire.agent_token_key("bench-agent"))
+        tasks = [rpc("tasks.create", {"kind": "docking", "robot_id": link.robot_id}) for link in links]
+        threads = [threading.Thread(target=drive, args=(i, link), daemon=True) for i, link in enumerate(links)]
+        for thread in threads:
+            thread.start()
+        time.sleep(min(1.0, seconds / 2))  # warm-up
+        measuring.set()
+        start = time.perf_counter()
+        time.sleep(seconds)
+        done, elapsed = sum(counts), time.perf_counter() - start
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=15)
+        if errors:
+            raise RuntimeError(f"an SDK robot failed: {errors[0]!r}")
+    finally:
+        for task in tasks:
+            rpc("tasks.delete", {"task_id": task["id"]})
+        for link in links:
+            link.close()
+    return {"robots": robots, "steps_per_s": done / elapsed}
+
+
 class _NoSession:
     """What AgentService asks of a session outside start(): publishers, here ones that keep nothing."""
 
@@ -269,7 +320,7 @@ def echo_main(endpoint: str) -> None:
 
 
 def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out: Path,
-                      protocols: tuple[int, ...] = (1, 2)) -> dict[str, Any]:
+                      protocols: tuple[int, ...] = (1, 2), sdk_robots: tuple[int, ...] = (8,)) -> dict[str, Any]:
     from rich.console import Console
     from rich.table import Table
 
@@ -332,8 +383,12 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
                     r.close()
                     rpc("tasks.delete", {"task_id": t["id"]})
         sdk: dict[int, list[dict[str, Any]]] = {p: [] for p in protocols}
+        sdk_pools: dict[tuple[int, int], list[float]] = {}
         for protocol in order:
             sdk[protocol].append(_sdk_round_trip(agent_ep, frame, protocol, rpc, max(1, rounds // 2)))
+            for count in sdk_robots:
+                sdk_pools.setdefault((count, protocol), []).append(
+                    _sdk_pool(agent_ep, frame, protocol, rpc, count, seconds / 2)["steps_per_s"])
 
         in_process = _in_process(frame, protocols, max(50, rounds // 10), learner_paths=True)
         reference = in_process["reference"]
@@ -356,7 +411,9 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
                                for count in robot_counts],
                 "sdk": {"p50_us": float(np.mean([b["p50_us"] for b in blocks])),
                         "p99_us": float(np.mean([b["p99_us"] for b in blocks])),
-                        "steps_per_s": float(np.mean([b["steps_per_s"] for b in blocks])), "blocks": blocks},
+                        "steps_per_s": float(np.mean([b["steps_per_s"] for b in blocks])), "blocks": blocks,
+                        "pooled": [{"robots": count, "steps_per_s": float(np.mean(sdk_pools[(count, protocol)])),
+                                    "blocks": sdk_pools[(count, protocol)]} for count in sdk_robots]},
             }
         first = result["protocols"][str(protocols[0])]
         result["round_trip"], result["throughput"] = first["round_trip"], first["throughput"]  # (as before v2)
@@ -406,6 +463,9 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
                   *[f"{paths['compiled_agent_us']:.0f} / {paths['reference_agent_us']:.0f} µs "
                     f"({paths['compiled_over_reference']:.2f})"] * len(rows))
     table.add_row("SDK steps/s (1 robot)", *[f"{r['sdk']['steps_per_s']:,.0f}" for r in rows])
+    for i, count in enumerate(sdk_robots):
+        table.add_row(f"SDK steps/s, {count} robots pooled (a RobotLink and a thread each)",
+                      *[f"{r['sdk']['pooled'][i]['steps_per_s']:,.0f}" for r in rows])
     for i, count in enumerate(robot_counts):
         table.add_row(f"steps/s, {count} robots", *[f"{r['throughput'][i]['steps_per_s']:,.0f}" for r in rows])
     console.print(table)

@@ -324,6 +324,8 @@ def bench_runtime(
     robots: Annotated[str, typer.Option(help="Robot counts for the throughput runs")] = "1,8,32",
     out: Annotated[Path, typer.Option(help="Where the JSON goes")] = Path("results/bench-runtime.json"),
     protocol: Annotated[str, typer.Option(help="The robots' wire protocol: 1, 2 or both (side by side, one run)")] = "both",
+    sdk_robots: Annotated[str, typer.Option(help="Robot counts for the pooled SDK runs (a RobotLink and a thread "
+                                                 "each; empty: none)")] = "8",
 ) -> None:
     """Sensor->motor round trip through the agent service across two processes, and steps/s."""
     from services.bench import run_runtime_bench
@@ -332,7 +334,8 @@ def bench_runtime(
     if protocols is None:
         raise typer.BadParameter("must be 1, 2 or both", param_hint="--protocol")
     counts = [int(n) for n in robots.split(",") if n.strip()]
-    run_runtime_bench(rounds=rounds, seconds=seconds, robot_counts=counts, out=out, protocols=protocols)
+    pools = tuple(int(n) for n in sdk_robots.split(",") if n.strip())
+    run_runtime_bench(rounds=rounds, seconds=seconds, robot_counts=counts, out=out, protocols=protocols, sdk_robots=pools)
 
 
 
