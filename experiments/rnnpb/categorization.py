@@ -151,7 +151,8 @@ def _run_name(seed: int, train, test=None) -> str:
     return f"network seed {seed}, {recordings}"
 
 
-def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None) -> dict[str, Any]:
+def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None,
+             baselines: bool = True) -> dict[str, Any]:
     """Exp. 1 out of sample: the network stores the prototypes of the `train` recording and every rule
     fits its weights there; the trials of the `test` recording are classified."""
     from agent.categorization import BrickClassifier, ClassifierConfig, error_rate
@@ -219,7 +220,7 @@ def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier
         "closed_loop_recognition_unsettled": int(np.sum(~subject["cl_settled"])),
         "closed_loop_recognition_wall_seconds": subject["cl_wall"],
         "closed_loop_trial_pbs": subject["closed_loop"].tolist(),
-        **_baselines(train, test, labels, protos, seed),
+        **(_baselines(train, test, labels, protos, seed) if baselines else {}),
         "misclassified": [{"trial": i, "true": str(true[i]), "predicted": predicted[i]} for i in wrong],
         "prototype_pbs": {k: [float(v) for v in references[k]] for k in labels},
         "recognition_steps_mean": float(np.mean(subject["steps"])), "recognition_steps_max": int(np.max(subject["steps"])),
@@ -253,7 +254,7 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
     return net, training["summary"], labels, protos
 
 
-def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
+def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool = True) -> dict[str, Any]:
     """Exp. 2 out of sample: the network stores the light circle and heavy triangle of the `train`
     recording; every category's centre (centroid PB, mean imagined series, its precision and weights)
     comes from the training trials; the trials of the `test` recording are classified."""
@@ -298,7 +299,7 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, An
         "ours_rule": f"closed_loop/{OURS_EXP2}", "ours_error_rate": error_rate(ours, true),
         "imagery_precision_shrinkage": shrinkage,
         "methods": _errors(predictions, true), "in_sample_methods": _errors(in_sample, fit_true),
-        **_baselines(train, test, labels, protos, seed),
+        **(_baselines(train, test, labels, protos, seed) if baselines else {}),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
         "ours_misclassified": _wrong(ours, true),
         "diagonal_ours_misclassified": _wrong(predictions["closed_loop"]["imagined_centroid_weighted"], true),
@@ -403,8 +404,8 @@ def run(protocol: CategorizeProtocol, echo=print) -> dict[str, Any]:
         test = _recording(protocol.test_dataset, protocol.test_dataset_seed, echo)
         if test["meta"].get("seed") == train["meta"].get("seed"):
             raise ValueError(f"the test recording {protocol.test_dataset} has the training recording's seed")
-        run_exp = run_exp1 if exp == 1 else run_exp2
-        result = run_exp(train, test, seed, max_epochs, out, *((protocol.save_classifier,) if exp == 1 else ()))
+        result = (run_exp1(train, test, seed, max_epochs, out, protocol.save_classifier, protocol.baselines) if exp == 1
+                  else run_exp2(train, test, seed, max_epochs, out, protocol.baselines))
         tested = {"test_set": protocol.test_set, "test_seed": protocol.test_seed, "test_dataset": str(protocol.test_dataset),
                   "test_dataset_meta": test["meta"]}
     result.update({"protocol": protocol.model_dump(mode="json"), "seed": seed, "dataset": str(protocol.dataset),

@@ -9,15 +9,19 @@ open-loop nearest-PB rule, one deviation at a time, to ours. The MLP and SVC bas
 hyper-parameters swept by cross-validation on every training trial, and the thesis's baselines on
 the 8 prototypes only, come from the same runs.
 
+Without --test-seed each data set is tested on its dev recording (seed s + 1000) instead: the
+table rules may be chosen on (docs/notes/2026-12-25-exp2-rule.md); --no-baselines skips the MLP and
+SVC, which take most of a run's time.
+
 A run already in <out>/exp<E>-s<s>/ with the same protocol is reused. Writes
-<out>/categorize-ladder-exp<E>-heldout<N>.json and .md.
+<out>/categorize-ladder-exp<E>-heldout<N>.json and .md (-dev.json and .md on the dev recordings).
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -50,13 +54,23 @@ class CategorizeLadderProtocol(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     exp: int = Field(..., ge=1, le=2, description="required: Exp. 1 (all eight prototypes stored) or Exp. 2 (two)")
-    test_seed: int = Field(..., ge=0, le=SEED_MAX - 100, description="required: data set s is tested on the "
-                           "held-out recording of seed test_seed + s")
+    test_seed: Optional[int] = Field(None, ge=0, le=SEED_MAX - 100, description="data set s is tested on the "
+                                     "held-out recording of seed test_seed + s; none: on its dev recording (seed "
+                                     "s + 1000), the one rules may be chosen on")
     seeds: int = Field(5, ge=1, le=100, description="data-set seeds 0 .. seeds - 1 (the network's seed is the data set's)")
     datasets: Path = Field(DEFAULT_DATASET.parent, description="folder of the recordings: bricks-dataset.npz "
                            "(seed 0) and bricks-dataset-seed<s>.npz, recorded where missing")
     max_epochs: int = Field(300_000, ge=1, le=10**8, description="cap on RNNPB storage epochs, as `categorize`")
     out: Path = Field(Path("results/categorize-ladder"), description="output directory")
+    baselines: bool = Field(True, strict=True, description="also the MLP and SVC baselines (most of a run's time)")
+
+    @property
+    def test_set(self) -> str:
+        return "dev" if self.test_seed is None else "heldout"
+
+    @property
+    def name(self) -> str:
+        return f"categorize-ladder-exp{self.exp}-" + ("dev" if self.test_seed is None else f"heldout{self.test_seed}")
 
 
 def training_recording(folder: Path, seed: int) -> Path:
@@ -65,19 +79,22 @@ def training_recording(folder: Path, seed: int) -> Path:
 
 def run_protocols(ladder: CategorizeLadderProtocol) -> list[CategorizeProtocol]:
     return [CategorizeProtocol(exp=ladder.exp, dataset=training_recording(ladder.datasets, s), dataset_seed=s,
-                               test_seed=ladder.test_seed + s, seed=s, max_epochs=ladder.max_epochs,
+                               test_seed=None if ladder.test_seed is None else ladder.test_seed + s, seed=s,
+                               max_epochs=ladder.max_epochs, baselines=ladder.baselines,
                                out=ladder.out / f"exp{ladder.exp}-s{s}") for s in range(ladder.seeds)]
 
 
 def recorded_run(protocol: CategorizeProtocol) -> dict[str, Any] | None:
-    """The JSON of this very run in its folder (same experiment, seeds and epochs), or None."""
-    path = protocol.out / f"categorize-exp{protocol.exp}-heldout{protocol.test_seed}.json"
+    """The JSON of this very run in its folder (same experiment, seeds, epochs and baselines), or None."""
+    path = protocol.out / (f"categorize-exp{protocol.exp}.json" if protocol.test_seed is None
+                           else f"categorize-exp{protocol.exp}-heldout{protocol.test_seed}.json")
     try:
         recorded = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
     have = recorded.get("protocol", {})
     same = all(have.get(k) == getattr(protocol, k) for k in ("exp", "dataset_seed", "test_seed", "seed", "max_epochs"))
+    same = same and have.get("baselines", True) == protocol.baselines
     return recorded if same and recorded.get("dataset_meta", {}).get("seed") == protocol.dataset_seed else None
 
 
@@ -94,7 +111,7 @@ def run_ladder(ladder: CategorizeLadderProtocol, echo=print) -> dict[str, Any]:
         runs.append(recorded)
     summary = summarize(ladder, runs)
     ladder.out.mkdir(parents=True, exist_ok=True)
-    name = f"categorize-ladder-exp{ladder.exp}-heldout{ladder.test_seed}"
+    name = ladder.name
     (ladder.out / f"{name}.json").write_text(json.dumps(summary, indent=2))
     (ladder.out / f"{name}.md").write_text(summary["table"])
     summary["json"] = str(ladder.out / f"{name}.json")
@@ -107,7 +124,7 @@ def summarize(ladder: CategorizeLadderProtocol, runs: list[dict[str, Any]]) -> d
     for index, (mode, rule, adds) in enumerate(RUNGS[ladder.exp]):
         rows.append({"rung": index, "mode": mode, "rule": rule, "adds": adds,
                      "error_rates": [r["methods"][mode][rule] for r in runs]})
-    for key, what in BASELINES:
+    for key, what in BASELINES if ladder.baselines else ():
         rows.append({"rung": None, "baseline": key, "adds": what, "error_rates": [r[key] for r in runs]})
     for row in rows:
         row["errors"] = [round(rate * n) for rate, n in zip(row["error_rates"], trials)]
@@ -119,12 +136,13 @@ def summarize(ladder: CategorizeLadderProtocol, runs: list[dict[str, Any]]) -> d
     body = "".join(f"| {row['rung'] if row['rung'] is not None else 'baseline'} | {row['adds']} | "
                    + " | ".join(f"{e}/{n}" for e, n in zip(row["errors"], trials))
                    + f" | {100 * row['mean_error_rate']:.2f} % |\n" for row in rows)
-    return {"experiment": "categorize-ladder", "exp": ladder.exp, "test_set": "heldout",
-            "test_seeds": [ladder.test_seed + s for s in range(ladder.seeds)], "dataset_seeds": list(range(ladder.seeds)),
+    protocols = run_protocols(ladder)
+    return {"experiment": "categorize-ladder", "exp": ladder.exp, "test_set": ladder.test_set,
+            "test_seeds": [p.test_dataset_seed for p in protocols], "dataset_seeds": list(range(ladder.seeds)),
             "protocol": ladder.model_dump(mode="json"), "rungs": rows, "ours_rule": ours,
-            "commands": [f"enact experiment categorize --exp {ladder.exp} --seed {s} --dataset-seed {s} --dataset "
-                         f"{training_recording(ladder.datasets, s)} --test-seed {ladder.test_seed + s}"
-                         for s in range(ladder.seeds)],
+            "commands": [f"enact experiment categorize --exp {ladder.exp} --seed {p.seed} --dataset-seed {p.dataset_seed} "
+                         f"--dataset {p.dataset}" + ("" if p.test_seed is None else f" --test-seed {p.test_seed}")
+                         + ("" if p.baselines else " --no-baselines") for p in protocols],
             "table": header + body}
 
 

@@ -118,6 +118,9 @@ class CategorizeProtocol(BaseModel):
                                "noise level, >= 1")
     save_classifier: Optional[Path] = Field(None, description="Exp. 1 only: also write the slim classifier file "
                                             "(+ JSON) that a categorization task loads by default")
+    baselines: bool = Field(True, strict=True, description="Exp. 1 and 2: also train and test the MLP and SVC "
+                            "baselines (swept and on the prototypes; most of a run's time); --no-baselines when "
+                            "only the RNNPB's rules are compared")
 
     @model_validator(mode="after")
     def _classifier_is_exp_1(self) -> "CategorizeProtocol":

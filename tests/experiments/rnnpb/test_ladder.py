@@ -64,3 +64,26 @@ def test_the_ladder_reuses_matching_runs_runs_the_others_and_tabulates_every_run
     assert "| 0 | the thesis's rule" in table and "| 4/80 | 5/80 | 6/80 | 6.25 % |" in table
     assert summary["commands"][1] == (f"enact experiment categorize --exp 2 --seed 1 --dataset-seed 1 --dataset "
                                       f"{tmp_path}/bricks-dataset-seed1.npz --test-seed 501")
+
+
+def test_without_a_test_seed_the_ladder_tests_each_data_set_on_its_dev_recording(tmp_path, monkeypatch):
+    ladder = CategorizeLadderProtocol(exp=2, seeds=2, out=tmp_path / "out", datasets=tmp_path, baselines=False)
+    protocols = run_protocols(ladder)
+    assert [(p.test_set, p.test_dataset_seed, p.baselines) for p in protocols] == [("dev", 1000, False),
+                                                                                   ("dev", 1001, False)]
+    ran = []
+
+    def fake_run(protocol, echo):
+        ran.append(protocol)
+        data = _run_json(protocol, protocol.dataset_seed)
+        for key in ("mlp_error_rate", "svc_error_rate", "mlp_prototypes_error_rate", "svc_prototypes_error_rate"):
+            del data[key]  # --no-baselines
+        return data
+
+    monkeypatch.setattr(categorization, "run", fake_run)
+    summary = run_ladder(ladder, echo=lambda line: None)
+    assert ran == protocols and summary["test_set"] == "dev" and summary["test_seeds"] == [1000, 1001]
+    assert all(row["rung"] is not None for row in summary["rungs"])  # no baseline rows
+    assert summary["rungs"][0]["errors"] == [4, 5]
+    assert (tmp_path / "out" / "categorize-ladder-exp2-dev.md").exists()
+    assert summary["commands"][0].endswith("--dataset-seed 0 --dataset " f"{tmp_path}/bricks-dataset.npz --no-baselines")

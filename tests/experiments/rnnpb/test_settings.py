@@ -28,7 +28,8 @@ COMMANDS = {
         "trials_per_category": 10, "seed": 0, "out": Path("results/bricks-dataset.npz")}),
     ("experiment", "categorize"): (CategorizeProtocol, {
         "dataset": Path("results/bricks-dataset.npz"), "dataset_seed": 0, "test_seed": None, "seed": 0,
-        "max_epochs": 300_000, "out": Path("results"), "noise_repeats": 20, "save_classifier": None}),
+        "max_epochs": 300_000, "out": Path("results"), "noise_repeats": 20, "save_classifier": None,
+        "baselines": True}),
     ("experiment", "categorize-check"): (CategorizeCheckProtocol, {
         "dataset": Path("results/bricks-dataset.npz"), "model": None, "preset": "enact"}),
 }
