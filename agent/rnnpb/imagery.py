@@ -12,6 +12,7 @@ channel (`imagery_weights`, a diagonal Mahalanobis distance) or put under a full
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -172,3 +173,95 @@ def classify_by_imagined_centroids(network, pbs: np.ndarray, first_inputs: np.nd
     imagined = network.generate(pbs, refs.shape[1] + 1, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
     d = _squared_distances(imagined, refs, weights, precision)
     return [labels[k] for k in np.argmin(d, axis=1)]
+
+
+# --- Gaussian categories on feature vectors (Exp. 2's candidate rules, docs/notes/2026-12-25-exp2-rule.md) ---
+
+COVARIANCE_ESTIMATORS = ("ledoit_wolf", "oas")
+
+
+def imagined_series_features(network, pbs: np.ndarray, first_inputs: np.ndarray,
+                             length: int = SERIES_LENGTH) -> np.ndarray:
+    """(N, (length - 1) * I): each PB's imagined series (closed loop from its first input), samples
+    1 .. length - 1, flattened sample by sample (the layout imagery_precision uses)."""
+    pbs = np.atleast_2d(np.asarray(pbs, dtype=np.float64))
+    imagined = network.generate(pbs, length, np.atleast_2d(np.asarray(first_inputs, dtype=np.float64)))[:, 1:]
+    return imagined.reshape(len(pbs), -1)
+
+
+@dataclass(frozen=True)
+class GaussianCategories:
+    """A Gaussian per category on feature vectors: fit_gaussian_categories, classify_gaussian."""
+
+    labels: tuple[str, ...]
+    means: np.ndarray  # (K, D), of the scaled features
+    precisions: np.ndarray  # (K, D, D); all K the same when pooled
+    log_determinants: np.ndarray  # (K,) of each covariance; 0 when pooled (the same for every category)
+    scale: np.ndarray  # (D,) every feature is divided by this first (1 unless standardised)
+    shrinkage: tuple[float, ...]  # the covariance estimator's shrinkage (one, or one per category)
+
+
+def _shrunk_covariance(residual: np.ndarray, estimator: str) -> tuple[np.ndarray, float]:
+    from sklearn.covariance import ledoit_wolf, oas
+
+    if estimator not in COVARIANCE_ESTIMATORS:
+        raise ValueError(f"unknown covariance estimator {estimator!r}; one of {COVARIANCE_ESTIMATORS}")
+    covariance, shrinkage = (ledoit_wolf if estimator == "ledoit_wolf" else oas)(residual)
+    return covariance, float(shrinkage)
+
+
+def fit_gaussian_categories(features: np.ndarray, labels: Sequence[str], estimator: str = "ledoit_wolf",
+                            pooled: bool = True, standardise: bool = False, floor: float = 1e-6) -> GaussianCategories:
+    """Each category's mean feature vector and a shrunk covariance of the features around it (beyond
+    the thesis): pooled over the categories (a linear discriminant: the nearest mean under one
+    Mahalanobis distance), or one per category (quadratic: each category's own spread, with the
+    log-determinant of its covariance added, the Gaussian log-likelihood up to constants).
+
+    estimator: "ledoit_wolf" or "oas" (sklearn.covariance), the shrinkage towards a multiple of the
+    identity computed from the data, nothing tuned. standardise: divide every feature first by its
+    pooled within-category standard deviation (so features in different units, e.g. PB values
+    beside sensor values, meet the shrinkage target alike). `floor` is added to every covariance's
+    diagonal (and to the variances when standardising), as in imagery_precision.
+    With pooled=True, estimator="ledoit_wolf" and standardise=False on imagined_series_features this
+    is imagery_precision and classify_by_imagined_centroids(..., precision=...)."""
+    x, labels = np.atleast_2d(np.asarray(features, dtype=np.float64)), np.asarray(labels).astype(str)
+    if len(x) != len(labels) or len(x) < 2:
+        raise ValueError("need one label per feature vector, and at least two vectors")
+    names = tuple(dict.fromkeys(labels.tolist()))
+    index = np.array([names.index(k) for k in labels])
+
+    def residuals(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        means = np.stack([values[index == k].mean(axis=0) for k in range(len(names))])
+        return means, values - means[index]
+
+    scale = np.sqrt(residuals(x)[1].var(axis=0) + floor) if standardise else np.ones(x.shape[1])
+    means, residual = residuals(x / scale)
+    eye = floor * np.eye(x.shape[1])
+    if pooled:
+        covariance, shrinkage = _shrunk_covariance(residual, estimator)
+        precision = np.linalg.inv(covariance + eye)
+        return GaussianCategories(names, means, np.stack([precision] * len(names)), np.zeros(len(names)), scale,
+                                  (shrinkage,))
+    precisions, log_dets, shrinkages = [], [], []
+    for k in range(len(names)):
+        covariance, shrinkage = _shrunk_covariance(residual[index == k], estimator)
+        precisions.append(np.linalg.inv(covariance + eye))
+        log_dets.append(np.linalg.slogdet(covariance + eye)[1])
+        shrinkages.append(shrinkage)
+    return GaussianCategories(names, means, np.stack(precisions), np.array(log_dets), scale, tuple(shrinkages))
+
+
+def gaussian_scores(features: np.ndarray, model: GaussianCategories) -> np.ndarray:
+    """(N, K): the squared Mahalanobis distance of each feature vector to each category's mean under
+    that category's precision, plus the log-determinant of its covariance (0 when pooled)."""
+    x = np.atleast_2d(np.asarray(features, dtype=np.float64))
+    if x.shape[1] != model.means.shape[1]:
+        raise ValueError(f"features have {x.shape[1]} values, the categories {model.means.shape[1]}")
+    z = x / model.scale
+    diff = z[:, None] - model.means[None]  # (N, K, D)
+    return np.einsum("nkd,kde,nke->nk", diff, model.precisions, diff) + model.log_determinants[None]
+
+
+def classify_gaussian(features: np.ndarray, model: GaussianCategories) -> list[str]:
+    """Label of each feature vector by the smallest gaussian_scores."""
+    return [model.labels[k] for k in np.argmin(gaussian_scores(features, model), axis=1)]

@@ -50,13 +50,13 @@ import typer
 from services.settings_models import model_command, resolve
 
 from .dataset import load_dataset, record_dataset, save_dataset
-from .rules import _closed_loop_twin, _denoise, _denoise_scores, _errors, _exp2_rules, _mse, _wrong
+from .rules import DEFAULT_EXP2_RULE, _closed_loop_twin, _denoise, _denoise_scores, _errors, _exp2_rules, _mse, _wrong
 from .settings import BricksDatasetProtocol, CategorizeCheckProtocol, CategorizeProtocol
 
 EXP2_TRAINED = ("light-circle", "heavy-triangle")
-# Exp. 2's rule (ours; docs/bricks.md): closed-loop recognition, the mean imagined series of each
-# category as its centre, Mahalanobis distance under the Ledoit-Wolf precision of the imagined series
-OURS_EXP2 = "imagined_centroid_mahalanobis"
+# Exp. 2's rule (ours; docs/bricks.md), the default of --exp2-rule: closed-loop recognition, then one of
+# the candidates of rules.EXP2_CANDIDATES (docs/notes/2026-12-25-exp2-rule.md)
+OURS_EXP2 = DEFAULT_EXP2_RULE
 NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
@@ -254,7 +254,8 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
     return net, training["summary"], labels, protos
 
 
-def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool = True) -> dict[str, Any]:
+def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool = True,
+             rule: str = OURS_EXP2) -> dict[str, Any]:
     """Exp. 2 out of sample: the network stores the light circle and heavy triangle of the `train`
     recording; every category's centre (centroid PB, mean imagined series, its precision and weights)
     comes from the training trials; the trials of the `test` recording are classified."""
@@ -272,9 +273,10 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool
     predictions, in_sample, shrinkage = {}, {}, {}
     for mode in ("open_loop", "closed_loop"):
         predictions[mode], shrinkage[mode] = _exp2_rules(net, fit_true, fit["firsts"], subject[mode], subject["firsts"],
-                                                         fit[mode], everyone)
-        in_sample[mode] = _exp2_rules(net, fit_true, fit["firsts"], fit[mode], fit["firsts"], fit[mode], everyone)[0]
-    ours = predictions["closed_loop"][OURS_EXP2]
+                                                         fit[mode], everyone, train["series"], test["series"])
+        in_sample[mode] = _exp2_rules(net, fit_true, fit["firsts"], fit[mode], fit["firsts"], fit[mode], everyone,
+                                      train["series"], train["series"])[0]
+    ours = predictions["closed_loop"][rule]
     centres = centroids(fit["open_loop"], fit_true)
     predicted = predictions["open_loop"]["pb_distance"]
     star = labels.index("heavy-star")
@@ -284,7 +286,7 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool
                   f"Exp. 2: only light circle and heavy triangle trained (Fig. 5.14), test trials\n({run})",
                   subject["open_loop"], true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  f"Exp. 2, closed loop, Mahalanobis distance to the mean imagined series, test trials\n({run})",
+                  f"Exp. 2, closed loop, labels by {rule}, test trials\n({run})",
                   subject["closed_loop"], true, ours, trained_refs, centres=centroids(fit["closed_loop"], fit_true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    f"Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)\n({run})", protos[star],
@@ -296,7 +298,7 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool
         "trained_categories_error_rate": two_error,
         "error_rate": error_rate(predicted, true),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
-        "ours_rule": f"closed_loop/{OURS_EXP2}", "ours_error_rate": error_rate(ours, true),
+        "ours_rule": f"closed_loop/{rule}", "ours_error_rate": error_rate(ours, true),
         "imagery_precision_shrinkage": shrinkage,
         "methods": _errors(predictions, true), "in_sample_methods": _errors(in_sample, fit_true),
         **(_baselines(train, test, labels, protos, seed) if baselines else {}),
@@ -405,7 +407,7 @@ def run(protocol: CategorizeProtocol, echo=print) -> dict[str, Any]:
         if test["meta"].get("seed") == train["meta"].get("seed"):
             raise ValueError(f"the test recording {protocol.test_dataset} has the training recording's seed")
         result = (run_exp1(train, test, seed, max_epochs, out, protocol.save_classifier, protocol.baselines) if exp == 1
-                  else run_exp2(train, test, seed, max_epochs, out, protocol.baselines))
+                  else run_exp2(train, test, seed, max_epochs, out, protocol.baselines, protocol.exp2_rule))
         tested = {"test_set": protocol.test_set, "test_seed": protocol.test_seed, "test_dataset": str(protocol.test_dataset),
                   "test_dataset_meta": test["meta"]}
     result.update({"protocol": protocol.model_dump(mode="json"), "seed": seed, "dataset": str(protocol.dataset),

@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from experiments.rnnpb.rules import DEFAULT_EXP2_RULE, EXP2_CANDIDATES
 from experiments.rnnpb.settings import DEFAULT_DATASET, SEED_MAX, CategorizeProtocol
 
 # (recognition mode, distance, what the rung adds), thesis first; the last rung is ours.
@@ -63,6 +64,9 @@ class CategorizeLadderProtocol(BaseModel):
     max_epochs: int = Field(300_000, ge=1, le=10**8, description="cap on RNNPB storage epochs, as `categorize`")
     out: Path = Field(Path("results/categorize-ladder"), description="output directory")
     baselines: bool = Field(True, strict=True, description="also the MLP and SVC baselines (most of a run's time)")
+    exp2_rule: Literal[tuple(EXP2_CANDIDATES)] = Field(DEFAULT_EXP2_RULE, description="Exp. 2: ours, the last "  # type: ignore[valid-type]
+                                                        "rung (as `categorize --exp2-rule`); every candidate "
+                                                        "rule gets a row")
 
     @property
     def test_set(self) -> str:
@@ -73,6 +77,13 @@ class CategorizeLadderProtocol(BaseModel):
         return f"categorize-ladder-exp{self.exp}-" + ("dev" if self.test_seed is None else f"heldout{self.test_seed}")
 
 
+def rungs(ladder: CategorizeLadderProtocol) -> list[tuple[str, str, str]]:
+    """The ladder's rungs: RUNGS, and in Exp. 2 a last one for ours when --exp2-rule is not the last rung's."""
+    if ladder.exp != 2 or ladder.exp2_rule == RUNGS[2][-1][1]:
+        return RUNGS[ladder.exp]
+    return RUNGS[2] + [("closed_loop", ladder.exp2_rule, f"ours: {EXP2_CANDIDATES[ladder.exp2_rule]}")]
+
+
 def training_recording(folder: Path, seed: int) -> Path:
     return folder / (DEFAULT_DATASET.name if seed == 0 else f"bricks-dataset-seed{seed}.npz")
 
@@ -80,7 +91,7 @@ def training_recording(folder: Path, seed: int) -> Path:
 def run_protocols(ladder: CategorizeLadderProtocol) -> list[CategorizeProtocol]:
     return [CategorizeProtocol(exp=ladder.exp, dataset=training_recording(ladder.datasets, s), dataset_seed=s,
                                test_seed=None if ladder.test_seed is None else ladder.test_seed + s, seed=s,
-                               max_epochs=ladder.max_epochs, baselines=ladder.baselines,
+                               max_epochs=ladder.max_epochs, baselines=ladder.baselines, exp2_rule=ladder.exp2_rule,
                                out=ladder.out / f"exp{ladder.exp}-s{s}") for s in range(ladder.seeds)]
 
 
@@ -95,6 +106,7 @@ def recorded_run(protocol: CategorizeProtocol) -> dict[str, Any] | None:
     have = recorded.get("protocol", {})
     same = all(have.get(k) == getattr(protocol, k) for k in ("exp", "dataset_seed", "test_seed", "seed", "max_epochs"))
     same = same and have.get("baselines", True) == protocol.baselines
+    same = same and (protocol.exp != 2 or have.get("exp2_rule", DEFAULT_EXP2_RULE) == protocol.exp2_rule)
     return recorded if same and recorded.get("dataset_meta", {}).get("seed") == protocol.dataset_seed else None
 
 
@@ -121,19 +133,24 @@ def run_ladder(ladder: CategorizeLadderProtocol, echo=print) -> dict[str, Any]:
 def summarize(ladder: CategorizeLadderProtocol, runs: list[dict[str, Any]]) -> dict[str, Any]:
     trials = [len(r["trial_labels"]) for r in runs]  # the held-out trials classified
     rows = []
-    for index, (mode, rule, adds) in enumerate(RUNGS[ladder.exp]):
+    for index, (mode, rule, adds) in enumerate(rungs(ladder)):
         rows.append({"rung": index, "mode": mode, "rule": rule, "adds": adds,
                      "error_rates": [r["methods"][mode][rule] for r in runs]})
+    for rule, what in (EXP2_CANDIDATES.items() if ladder.exp == 2 and all(rule in runs[0]["methods"]["closed_loop"]
+                                                                         for rule in EXP2_CANDIDATES) else ()):
+        rows.append({"rung": None, "candidate": rule, "adds": f"candidate {what}",
+                     "error_rates": [r["methods"]["closed_loop"][rule] for r in runs]})
     for key, what in BASELINES if ladder.baselines else ():
         rows.append({"rung": None, "baseline": key, "adds": what, "error_rates": [r[key] for r in runs]})
     for row in rows:
         row["errors"] = [round(rate * n) for rate, n in zip(row["error_rates"], trials)]
         row["mean_error_rate"] = sum(row["error_rates"]) / len(runs)
-    ours = f"{RUNGS[ladder.exp][-1][0]}/{RUNGS[ladder.exp][-1][1]}"
+    ours = f"{rungs(ladder)[-1][0]}/{rungs(ladder)[-1][1]}"
     assert all(r.get("ours_rule", "closed_loop/imagery_weighted") == ours for r in runs), "ours is the last rung"
     header = ("| rung | adds | " + " | ".join(f"data set {s}" for s in range(ladder.seeds)) + " | mean |\n"
               + "|---|---|" + "---|" * ladder.seeds + "---|\n")
-    body = "".join(f"| {row['rung'] if row['rung'] is not None else 'baseline'} | {row['adds']} | "
+    body = "".join(f"| {row['rung'] if row['rung'] is not None else 'candidate' if 'candidate' in row else 'baseline'}"
+                   f" | {row['adds']} | "
                    + " | ".join(f"{e}/{n}" for e, n in zip(row["errors"], trials))
                    + f" | {100 * row['mean_error_rate']:.2f} % |\n" for row in rows)
     protocols = run_protocols(ladder)
@@ -142,7 +159,9 @@ def summarize(ladder: CategorizeLadderProtocol, runs: list[dict[str, Any]]) -> d
             "protocol": ladder.model_dump(mode="json"), "rungs": rows, "ours_rule": ours,
             "commands": [f"enact experiment categorize --exp {ladder.exp} --seed {p.seed} --dataset-seed {p.dataset_seed} "
                          f"--dataset {p.dataset}" + ("" if p.test_seed is None else f" --test-seed {p.test_seed}")
-                         + ("" if p.baselines else " --no-baselines") for p in protocols],
+                         + ("" if p.baselines else " --no-baselines")
+                         + ("" if p.exp != 2 or p.exp2_rule == DEFAULT_EXP2_RULE else f" --exp2-rule {p.exp2_rule}")
+                         for p in protocols],
             "table": header + body}
 
 

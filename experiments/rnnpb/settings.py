@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from agent.rnnpb.continual import DEFAULT_REPLAY
 from experiments.rnnpb.dataset import DEFAULT_DATASET
+from experiments.rnnpb.rules import DEFAULT_EXP2_RULE, EXP2_CANDIDATES
 from services.tasks.presets import DEFAULT_PRESET, PRESET_NAMES
 
 SEED_MAX = 2**31 - 1
@@ -118,6 +119,10 @@ class CategorizeProtocol(BaseModel):
                                "noise level, >= 1")
     save_classifier: Optional[Path] = Field(None, description="Exp. 1 only: also write the slim classifier file "
                                             "(+ JSON) that a categorization task loads by default")
+    exp2_rule: Literal[tuple(EXP2_CANDIDATES)] = Field(DEFAULT_EXP2_RULE, description="Exp. 2: the "  # type: ignore[valid-type]
+                                                        "rule reported as ours (`ours_error_rate`), closed-loop "
+                                                        "recognition; every candidate's error is in `methods` "
+                                                        "(docs/notes/2026-12-25-exp2-rule.md)")
     baselines: bool = Field(True, strict=True, description="Exp. 1 and 2: also train and test the MLP and SVC "
                             "baselines (swept and on the prototypes; most of a run's time); --no-baselines when "
                             "only the RNNPB's rules are compared")

@@ -372,3 +372,80 @@ def test_imagery_precision_is_the_shrunk_inverse_within_category_covariance(tiny
         imagery.imagery_distances(net, pbs, firsts, ref_pbs, sequences[:, 0], precision=np.triu(np.ones((26, 26))))
     with pytest.raises(ValueError, match="one label per PB"):
         imagery.imagery_precision(net, pbs, firsts, names[:-1])
+
+
+def test_pooled_ledoit_wolf_gaussian_categories_are_the_imagined_centroid_mahalanobis_rule(tiny):
+    """Exp. 2's candidate machinery (fit_gaussian_categories) reproduces the rule it generalises: pooled,
+    Ledoit-Wolf, unstandardised, on the imagined series = imagery_precision around imagined_centroids."""
+    classifier, sequences, labels = tiny
+    net = classifier.network
+    names, pbs, firsts = recognised_noisy_copies(tiny, copies=4, seed=3)
+    features = imagery.imagined_series_features(net, pbs, firsts)
+    np.testing.assert_allclose(features, net.generate(pbs, 14, firsts)[:, 1:].reshape(len(pbs), -1))
+    model = imagery.fit_gaussian_categories(features, names)
+    precision, shrinkage = imagery.imagery_precision(net, pbs, firsts, names)
+    centres = imagery.imagined_centroids(net, pbs, firsts, names)
+    assert model.labels == tuple(centres) and model.shrinkage == pytest.approx((shrinkage,))
+    for k, label in enumerate(model.labels):
+        np.testing.assert_allclose(model.precisions[k], precision, rtol=1e-6, atol=1e-6 * np.abs(precision).max())
+        np.testing.assert_allclose(model.means[k], centres[label].reshape(-1))
+    noisy_names, noisy_pbs, noisy_firsts = recognised_noisy_copies(tiny, copies=2, seed=11)
+    test_features = imagery.imagined_series_features(net, noisy_pbs, noisy_firsts)
+    expected = imagery.classify_by_imagined_centroids(net, noisy_pbs, noisy_firsts, centres, precision=precision)
+    assert imagery.classify_gaussian(test_features, model) == expected
+    diff = test_features[2] - model.means[1]
+    assert imagery.gaussian_scores(test_features, model)[2, 1] == pytest.approx(diff @ precision @ diff, rel=1e-6)
+
+
+def _two_spreads(rng, n=200):
+    """Category 'tight' around (0, 0) with sd 0.1, 'broad' around (2, 0) with sd 3."""
+    tight = 0.1 * rng.standard_normal((n, 2))
+    broad = np.array([2.0, 0.0]) + 3.0 * rng.standard_normal((n, 2))
+    return np.vstack([tight, broad]), ["tight"] * n + ["broad"] * n
+
+
+def test_per_category_gaussians_weigh_each_categorys_own_spread():
+    x, names = _two_spreads(np.random.default_rng(0))
+    pooled = imagery.fit_gaussian_categories(x, names)
+    own = imagery.fit_gaussian_categories(x, names, pooled=False)
+    probe = np.array([[0.8, 0.0], [0.02, -0.03]])  # 8 sd from 'tight', 0.4 sd from 'broad'; at 'tight'
+    assert imagery.classify_gaussian(probe, pooled) == ["tight", "tight"]  # nearer mean under one spread
+    assert imagery.classify_gaussian(probe, own) == ["broad", "tight"]
+    assert len(own.shrinkage) == 2 and not np.allclose(own.precisions[0], own.precisions[1])
+    # by hand: each category's Ledoit-Wolf covariance of its own centred trials, plus its log-determinant
+    from sklearn.covariance import ledoit_wolf
+
+    labels = np.asarray(names)
+    for k, label in enumerate(own.labels):
+        residual = x[labels == label] - x[labels == label].mean(axis=0)
+        covariance = ledoit_wolf(residual)[0] + 1e-6 * np.eye(2)
+        diff = probe[0] - x[labels == label].mean(axis=0)
+        assert imagery.gaussian_scores(probe, own)[0, k] == pytest.approx(
+            diff @ np.linalg.inv(covariance) @ diff + np.linalg.slogdet(covariance)[1])
+
+
+def test_oas_and_standardised_gaussian_categories():
+    from sklearn.covariance import oas
+
+    rng = np.random.default_rng(1)
+    x, names = _two_spreads(rng, n=30)
+    x = np.hstack([x, 1000.0 * rng.standard_normal((60, 1))])  # a third value in other units
+    labels = np.asarray(names)
+    means = np.stack([x[labels == k].mean(axis=0) for k in ("tight", "broad")])
+    residual = x - means[(labels == "broad").astype(int)]
+    model = imagery.fit_gaussian_categories(x, names, estimator="oas", standardise=True)
+    np.testing.assert_allclose(model.scale, np.sqrt(residual.var(axis=0) + 1e-6))
+    np.testing.assert_allclose(model.means, means / model.scale)
+    covariance, shrinkage = oas(residual / model.scale)
+    assert model.shrinkage == pytest.approx((shrinkage,))
+    np.testing.assert_allclose(model.precisions[0], np.linalg.inv(covariance + 1e-6 * np.eye(3)))
+    # standardised, a value's units do not matter: the labels stay when it is rescaled
+    rescaled = x * np.array([1.0, 1.0, 1e-3])
+    again = imagery.fit_gaussian_categories(rescaled, names, estimator="oas", standardise=True)
+    assert imagery.classify_gaussian(rescaled, again) == imagery.classify_gaussian(x, model)
+    with pytest.raises(ValueError, match="estimator"):
+        imagery.fit_gaussian_categories(x, names, estimator="empirical")
+    with pytest.raises(ValueError, match="one label per"):
+        imagery.fit_gaussian_categories(x, names[:-1])
+    with pytest.raises(ValueError, match="values"):
+        imagery.gaussian_scores(x[:, :2], model)

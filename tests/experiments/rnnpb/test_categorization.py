@@ -88,6 +88,8 @@ def _misclassified(predicted, true):
 def test_experiments_write_json_and_figures(recorded):
     from sklearn.svm import SVC
 
+    from experiments.rnnpb.rules import EXP2_CANDIDATES
+
     from agent.categorization import classify_nearest
 
     _, out, results, protocols = recorded
@@ -121,7 +123,7 @@ def test_experiments_write_json_and_figures(recorded):
     assert two["misclassified"] == _misclassified(two["predicted"], two["trial_labels"])
     assert two["error_rate"] == len(two["misclassified"]) / 8
     rules = {"pb_distance", "imagery", "imagery_weighted"}
-    exp2_extra = {"imagined_centroid_weighted", "imagined_centroid_mahalanobis"}
+    exp2_extra = {"imagined_centroid_weighted"} | set(EXP2_CANDIDATES)  # the candidates C0-C4 too
     for result, extra, ours in ((one, {"imagery_mahalanobis"}, "imagery_weighted"),
                                 (two, exp2_extra, "imagined_centroid_mahalanobis")):
         # both recognition modes x every distance; the headline entries agree
@@ -145,6 +147,38 @@ def test_experiments_write_json_and_figures(recorded):
         png = out / f"categorize-{name}.png"
         assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert (out / "categorize-classifier.safetensors").exists()
+
+
+def test_exp2_rule_names_ours_and_the_candidates_are_fitted_on_the_training_recording(recorded, tmp_path):
+    """--exp2-rule picks which candidate is ours; C4 (imagined + observed series, standardised, pooled
+    Ledoit-Wolf) labels the dev trials as fit_gaussian_categories on the training trials does."""
+    from agent.rnnpb.imagery import classify_gaussian, fit_gaussian_categories, imagined_series_features
+    from experiments.rnnpb import categorization as exp
+    from experiments.rnnpb.dataset import load_dataset
+    from agent.rnnpb import RNNPB, RNNPBConfig
+    from agent.categorization import BRICK_RNNPB_SETTINGS
+    from safetensors.numpy import load_file
+
+    dataset, _, _, protocols = recorded
+    protocol = protocols[2].model_copy(update={"out": tmp_path, "exp2_rule": "imagined_observed_mahalanobis",
+                                               "baselines": False})
+    result = exp.run(protocol, echo=lambda *_: None)
+    assert result["ours_rule"] == "closed_loop/imagined_observed_mahalanobis"
+    assert result["ours_error_rate"] == result["methods"]["closed_loop"]["imagined_observed_mahalanobis"]
+    assert "svc_error_rate" not in result and result["protocol"]["baselines"] is False
+    # by hand, from the saved network and the two recordings
+    train, test = load_dataset(dataset), load_dataset(protocol.test_dataset)
+    net = RNNPB(RNNPBConfig(convergence_mse=1e-5, recognition_closed_loop=True, **BRICK_RNNPB_SETTINGS))
+    net.load_state_dict(load_file(str(tmp_path / "categorize-exp2-network.safetensors")))
+
+    def features(data):
+        pbs = net.recognize_many(data["series"]).pb
+        return np.hstack([imagined_series_features(net, pbs, data["series"][:, 0]),
+                          data["series"][:, 1:].reshape(len(pbs), -1)])
+
+    model = fit_gaussian_categories(features(train), train["labels"], standardise=True)
+    assert _misclassified(classify_gaussian(features(test), model), test["labels"].tolist()) == \
+        result["ours_misclassified"]
 
 
 def test_saved_classifier_loads_and_refuses_bad_series(recorded):
@@ -345,7 +379,8 @@ def test_cli_flags_reach_the_protocols_and_the_outputs(recorded, cli, tmp_path, 
     three = json.loads((tmp_path / "categorize-exp3.json").read_text())
     assert three["protocol"] == {"exp": 3, "dataset": str(dataset), "dataset_seed": 0, "test_seed": None, "seed": 4,
                                  "max_epochs": 300_000, "out": str(tmp_path), "noise_repeats": 1,
-                                 "save_classifier": None}
+                                 "save_classifier": None, "baselines": True,
+                                 "exp2_rule": "imagined_centroid_mahalanobis"}
     assert three["repeats"] == 1 and three["seed"] == 4
     assert all(len(level["pbs"]) == 2 for levels in three["conditions"].values() for level in levels)
     for condition in ("vision", "both"):  # the title names the run: the network's and the recording's seeds

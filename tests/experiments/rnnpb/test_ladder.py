@@ -87,3 +87,31 @@ def test_without_a_test_seed_the_ladder_tests_each_data_set_on_its_dev_recording
     assert summary["rungs"][0]["errors"] == [4, 5]
     assert (tmp_path / "out" / "categorize-ladder-exp2-dev.md").exists()
     assert summary["commands"][0].endswith("--dataset-seed 0 --dataset " f"{tmp_path}/bricks-dataset.npz --no-baselines")
+
+
+def test_an_exp2_rule_other_than_the_last_rung_is_ours_and_every_candidate_gets_a_row(tmp_path, monkeypatch):
+    from experiments.rnnpb.rules import EXP2_CANDIDATES
+
+    ladder = CategorizeLadderProtocol(exp=2, test_seed=700, seeds=2, out=tmp_path / "out", datasets=tmp_path,
+                                      exp2_rule="imagined_centroid_gaussian")
+    protocols = run_protocols(ladder)
+    assert all(p.exp2_rule == "imagined_centroid_gaussian" for p in protocols)
+
+    def fake_run(protocol, echo):
+        data = _run_json(protocol, protocol.dataset_seed)
+        for i, rule in enumerate(EXP2_CANDIDATES):  # C0 keeps its error; C1.. get 10 + i + s of 80
+            if rule != "imagined_centroid_mahalanobis":
+                data["methods"]["closed_loop"][rule] = (10 + i + protocol.dataset_seed) / 80
+        data["ours_rule"] = f"closed_loop/{protocol.exp2_rule}"
+        return data
+
+    monkeypatch.setattr(categorization, "run", fake_run)
+    summary = run_ladder(ladder, echo=lambda line: None)
+    rungs = [row for row in summary["rungs"] if row["rung"] is not None]
+    assert len(rungs) == len(RUNGS[2]) + 1 and rungs[-1]["rule"] == "imagined_centroid_gaussian"
+    assert rungs[-1]["errors"] == [12, 13] and summary["ours_rule"] == "closed_loop/imagined_centroid_gaussian"
+    candidates = {row["candidate"]: row["errors"] for row in summary["rungs"] if "candidate" in row}
+    assert list(candidates) == list(EXP2_CANDIDATES)
+    assert candidates["imagined_centroid_mahalanobis"] == [4, 5] and candidates["imagined_observed_mahalanobis"] == [14, 15]
+    assert summary["commands"][1].endswith("--test-seed 701 --exp2-rule imagined_centroid_gaussian")
+    assert "| candidate | candidate C2:" in summary["table"]
