@@ -24,8 +24,10 @@ generation, agent/rnnpb/recognition.py) and label it by the imagery distance as 
 distance (agent/categorization.py); `methods` in the JSON holds every error rate (open_loop /
 closed_loop x pb_distance / imagery / its weighted and Mahalanobis forms); `error_rate` stays the
 thesis's rule (open-loop recognition, Euclidean PB distance), `ours_error_rate` is ours: in
-Exp. 1 the weighted imagery distance to the stored prototypes, in Exp. 2 (`ours_rule`) the
-Mahalanobis distance to each category's mean imagined series (OURS_EXP2, docs/bricks.md).
+Exp. 1 the weighted imagery distance to the stored prototypes, in Exp. 2 (`ours_rule`, `--exp2-rule`)
+one of the candidates of rules.EXP2_CANDIDATES, by default (OURS_EXP2, chosen on the dev recordings:
+docs/notes/2026-12-25-exp2-rule.md) the Mahalanobis distance, under a pooled Ledoit-Wolf covariance, to
+each category's mean of the imagined series beside the observed one (docs/bricks.md).
 
 `--exp 1 --save-classifier PATH` also writes the slim classifier file a `categorization` task
 loads by default (services/tasks/categorization/models/, experiments/rnnpb/classifier.py);

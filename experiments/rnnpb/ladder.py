@@ -28,7 +28,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from experiments.rnnpb.rules import DEFAULT_EXP2_RULE, EXP2_CANDIDATES
 from experiments.rnnpb.settings import DEFAULT_DATASET, SEED_MAX, CategorizeProtocol
 
-# (recognition mode, distance, what the rung adds), thesis first; the last rung is ours.
+# (recognition mode, distance, what the rung adds), thesis first; ours (--exp2-rule) is the last rung, or a
+# rung after these (rungs()).
 RUNGS = {
     1: [("open_loop", "pb_distance", "the thesis's rule: open-loop recognition, nearest stored prototype's PB"),
         ("closed_loop", "pb_distance", "closed-loop recognition"),
@@ -41,7 +42,8 @@ RUNGS = {
         ("closed_loop", "imagery_weighted", "weighted by the inverse spread of the training trials' imagery"),
         ("closed_loop", "imagined_centroid_weighted", "centres: each category's mean imagined series instead"),
         ("closed_loop", "imagined_centroid_mahalanobis", "Mahalanobis distance to the mean imagined series "
-                                                         "(Ledoit-Wolf covariance of the training trials; ours)")],
+                                                         "(Ledoit-Wolf covariance of the training trials; ours "
+                                                         "until 2026-12-25)")],
 }
 BASELINES = [("mlp_error_rate", "MLP, every training trial, swept by cross-validation"),
              ("svc_error_rate", "SVC (RBF), every training trial, swept by cross-validation"),

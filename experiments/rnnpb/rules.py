@@ -51,7 +51,7 @@ def _denoise_scores(net, pbs, series, true, rule: str, labels, clean_of) -> dict
 
 
 # Exp. 2's candidate rules (docs/notes/2026-12-25-exp2-rule.md), all fitted on the training trials: name ->
-# what it is. The first is the rule chosen before (Ledoit-Wolf, pooled); `--exp2-rule` picks "ours" among them.
+# what it is. The first is the rule chosen before (2026-12-18); `--exp2-rule` picks "ours" among them.
 EXP2_CANDIDATES = {
     "imagined_centroid_mahalanobis": "C0: Mahalanobis distance to the mean imagined series, pooled Ledoit-Wolf "
                                      "covariance of the imagined series",
@@ -63,7 +63,8 @@ EXP2_CANDIDATES = {
                                      "standardised",
 }
 
-DEFAULT_EXP2_RULE = "imagined_centroid_mahalanobis"  # chosen on the dev recordings (docs/notes/2026-12-25-exp2-rule.md)
+# Chosen on the dev recordings (docs/notes/2026-12-25-exp2-rule.md): C4 erred 7 times in 400 dev trials, C0 9
+DEFAULT_EXP2_RULE = "imagined_observed_mahalanobis"
 
 def _exp2_candidates(net, true, fit_pbs, fit_series, subject, subject_series) -> dict[str, list[str]]:
     """The labels of the trials `subject` (their PBs; their series `subject_series`) by candidates C1-C4,

@@ -125,7 +125,7 @@ def test_experiments_write_json_and_figures(recorded):
     rules = {"pb_distance", "imagery", "imagery_weighted"}
     exp2_extra = {"imagined_centroid_weighted"} | set(EXP2_CANDIDATES)  # the candidates C0-C4 too
     for result, extra, ours in ((one, {"imagery_mahalanobis"}, "imagery_weighted"),
-                                (two, exp2_extra, "imagined_centroid_mahalanobis")):
+                                (two, exp2_extra, "imagined_observed_mahalanobis")):
         # both recognition modes x every distance; the headline entries agree
         assert set(result["methods"]) == {"open_loop", "closed_loop"}
         assert all(set(r) == rules | extra for r in result["methods"].values())
@@ -133,7 +133,7 @@ def test_experiments_write_json_and_figures(recorded):
         assert result["methods"]["closed_loop"]["imagery"] == result["closed_loop_imagery_error_rate"]
         assert result["methods"]["closed_loop"][ours] == result["ours_error_rate"]
         assert len(result["closed_loop_trial_pbs"]) == 8
-    assert two["ours_rule"] == "closed_loop/imagined_centroid_mahalanobis"
+    assert two["ours_rule"] == "closed_loop/imagined_observed_mahalanobis"  # the default (chosen on dev)
     assert set(two["imagery_precision_shrinkage"]) == {"open_loop", "closed_loop"}
     three = json.loads((out / "categorize-exp3.json").read_text())
     assert set(three["conditions"]) == {"vision", "both"} and three["repeats"] == 1
@@ -160,8 +160,8 @@ def test_exp2_rule_names_ours_and_the_candidates_are_fitted_on_the_training_reco
     from safetensors.numpy import load_file
 
     dataset, _, _, protocols = recorded
-    protocol = protocols[2].model_copy(update={"out": tmp_path, "exp2_rule": "imagined_observed_mahalanobis",
-                                               "baselines": False})
+    protocol = protocols[2].model_copy(update={"out": tmp_path, "baselines": False})
+    assert protocol.exp2_rule == "imagined_observed_mahalanobis"  # the default
     result = exp.run(protocol, echo=lambda *_: None)
     assert result["ours_rule"] == "closed_loop/imagined_observed_mahalanobis"
     assert result["ours_error_rate"] == result["methods"]["closed_loop"]["imagined_observed_mahalanobis"]
@@ -380,7 +380,7 @@ def test_cli_flags_reach_the_protocols_and_the_outputs(recorded, cli, tmp_path, 
     assert three["protocol"] == {"exp": 3, "dataset": str(dataset), "dataset_seed": 0, "test_seed": None, "seed": 4,
                                  "max_epochs": 300_000, "out": str(tmp_path), "noise_repeats": 1,
                                  "save_classifier": None, "baselines": True,
-                                 "exp2_rule": "imagined_centroid_mahalanobis"}
+                                 "exp2_rule": "imagined_observed_mahalanobis"}
     assert three["repeats"] == 1 and three["seed"] == 4
     assert all(len(level["pbs"]) == 2 for levels in three["conditions"].values() for level in levels)
     for condition in ("vision", "both"):  # the title names the run: the network's and the recording's seeds

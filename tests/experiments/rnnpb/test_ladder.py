@@ -37,7 +37,8 @@ def test_each_data_set_is_tested_on_its_own_held_out_recording():
 
 
 def test_the_ladder_reuses_matching_runs_runs_the_others_and_tabulates_every_rung(tmp_path, monkeypatch):
-    ladder = CategorizeLadderProtocol(exp=2, test_seed=500, seeds=3, out=tmp_path / "out", datasets=tmp_path)
+    ladder = CategorizeLadderProtocol(exp=2, test_seed=500, seeds=3, out=tmp_path / "out", datasets=tmp_path,
+                                      exp2_rule="imagined_centroid_mahalanobis")  # the last rung: no rung added
     protocols = run_protocols(ladder)
     _write(protocols[0], _run_json(protocols[0], 0))
     _write(protocols[1], _run_json(protocols[1], 1))
@@ -63,11 +64,13 @@ def test_the_ladder_reuses_matching_runs_runs_the_others_and_tabulates_every_run
     table = (tmp_path / "out" / "categorize-ladder-exp2-heldout500.md").read_text()
     assert "| 0 | the thesis's rule" in table and "| 4/80 | 5/80 | 6/80 | 6.25 % |" in table
     assert summary["commands"][1] == (f"enact experiment categorize --exp 2 --seed 1 --dataset-seed 1 --dataset "
-                                      f"{tmp_path}/bricks-dataset-seed1.npz --test-seed 501")
+                                      f"{tmp_path}/bricks-dataset-seed1.npz --test-seed 501 "
+                                      "--exp2-rule imagined_centroid_mahalanobis")
 
 
 def test_without_a_test_seed_the_ladder_tests_each_data_set_on_its_dev_recording(tmp_path, monkeypatch):
-    ladder = CategorizeLadderProtocol(exp=2, seeds=2, out=tmp_path / "out", datasets=tmp_path, baselines=False)
+    ladder = CategorizeLadderProtocol(exp=2, seeds=2, out=tmp_path / "out", datasets=tmp_path, baselines=False,
+                                      exp2_rule="imagined_centroid_mahalanobis")
     protocols = run_protocols(ladder)
     assert [(p.test_set, p.test_dataset_seed, p.baselines) for p in protocols] == [("dev", 1000, False),
                                                                                    ("dev", 1001, False)]
@@ -86,7 +89,8 @@ def test_without_a_test_seed_the_ladder_tests_each_data_set_on_its_dev_recording
     assert all(row["rung"] is not None for row in summary["rungs"])  # no baseline rows
     assert summary["rungs"][0]["errors"] == [4, 5]
     assert (tmp_path / "out" / "categorize-ladder-exp2-dev.md").exists()
-    assert summary["commands"][0].endswith("--dataset-seed 0 --dataset " f"{tmp_path}/bricks-dataset.npz --no-baselines")
+    assert summary["commands"][0].endswith("--dataset-seed 0 --dataset " f"{tmp_path}/bricks-dataset.npz --no-baselines "
+                                           "--exp2-rule imagined_centroid_mahalanobis")
 
 
 def test_an_exp2_rule_other_than_the_last_rung_is_ours_and_every_candidate_gets_a_row(tmp_path, monkeypatch):

@@ -29,7 +29,7 @@ COMMANDS = {
     ("experiment", "categorize"): (CategorizeProtocol, {
         "dataset": Path("results/bricks-dataset.npz"), "dataset_seed": 0, "test_seed": None, "seed": 0,
         "max_epochs": 300_000, "out": Path("results"), "noise_repeats": 20, "save_classifier": None,
-        "baselines": True, "exp2_rule": "imagined_centroid_mahalanobis"}),
+        "baselines": True, "exp2_rule": "imagined_observed_mahalanobis"}),
     ("experiment", "categorize-check"): (CategorizeCheckProtocol, {
         "dataset": Path("results/bricks-dataset.npz"), "model": None, "preset": "enact"}),
 }
