@@ -24,8 +24,10 @@ generation, agent/rnnpb/recognition.py) and label it by the imagery distance as 
 distance (agent/categorization.py); `methods` in the JSON holds every error rate (open_loop /
 closed_loop x pb_distance / imagery / its weighted and Mahalanobis forms); `error_rate` stays the
 thesis's rule (open-loop recognition, Euclidean PB distance), `ours_error_rate` is ours: in
-Exp. 1 the weighted imagery distance to the stored prototypes, in Exp. 2 (`ours_rule`) the
-Mahalanobis distance to each category's mean imagined series (OURS_EXP2, docs/bricks.md).
+Exp. 1 the weighted imagery distance to the stored prototypes, in Exp. 2 (`ours_rule`, `--exp2-rule`)
+one of the candidates of rules.EXP2_CANDIDATES, by default (OURS_EXP2, chosen on the dev recordings:
+docs/notes/2026-12-25-exp2-rule.md) the Mahalanobis distance, under a pooled Ledoit-Wolf covariance, to
+each category's mean of the imagined series beside the observed one (docs/bricks.md).
 
 `--exp 1 --save-classifier PATH` also writes the slim classifier file a `categorization` task
 loads by default (services/tasks/categorization/models/, experiments/rnnpb/classifier.py);
@@ -50,13 +52,13 @@ import typer
 from services.settings_models import model_command, resolve
 
 from .dataset import load_dataset, record_dataset, save_dataset
-from .rules import _closed_loop_twin, _denoise, _denoise_scores, _errors, _exp2_rules, _mse, _wrong
+from .rules import DEFAULT_EXP2_RULE, _closed_loop_twin, _denoise, _denoise_scores, _errors, _exp2_rules, _mse, _wrong
 from .settings import BricksDatasetProtocol, CategorizeCheckProtocol, CategorizeProtocol
 
 EXP2_TRAINED = ("light-circle", "heavy-triangle")
-# Exp. 2's rule (ours; docs/bricks.md): closed-loop recognition, the mean imagined series of each
-# category as its centre, Mahalanobis distance under the Ledoit-Wolf precision of the imagined series
-OURS_EXP2 = "imagined_centroid_mahalanobis"
+# Exp. 2's rule (ours; docs/bricks.md), the default of --exp2-rule: closed-loop recognition, then one of
+# the candidates of rules.EXP2_CANDIDATES (docs/notes/2026-12-25-exp2-rule.md)
+OURS_EXP2 = DEFAULT_EXP2_RULE
 NOISE_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
@@ -151,7 +153,8 @@ def _run_name(seed: int, train, test=None) -> str:
     return f"network seed {seed}, {recordings}"
 
 
-def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None) -> dict[str, Any]:
+def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier_path: Path | None = None,
+             baselines: bool = True) -> dict[str, Any]:
     """Exp. 1 out of sample: the network stores the prototypes of the `train` recording and every rule
     fits its weights there; the trials of the `test` recording are classified."""
     from agent.categorization import BrickClassifier, ClassifierConfig, error_rate
@@ -219,7 +222,7 @@ def run_exp1(train, test, seed: int, max_epochs: int, out: Path, save_classifier
         "closed_loop_recognition_unsettled": int(np.sum(~subject["cl_settled"])),
         "closed_loop_recognition_wall_seconds": subject["cl_wall"],
         "closed_loop_trial_pbs": subject["closed_loop"].tolist(),
-        **_baselines(train, test, labels, protos, seed),
+        **(_baselines(train, test, labels, protos, seed) if baselines else {}),
         "misclassified": [{"trial": i, "true": str(true[i]), "predicted": predicted[i]} for i in wrong],
         "prototype_pbs": {k: [float(v) for v in references[k]] for k in labels},
         "recognition_steps_mean": float(np.mean(subject["steps"])), "recognition_steps_max": int(np.max(subject["steps"])),
@@ -253,7 +256,8 @@ def _exp2_network(data, seed: int, max_epochs: int, out: Path, retrain: bool = T
     return net, training["summary"], labels, protos
 
 
-def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, Any]:
+def run_exp2(train, test, seed: int, max_epochs: int, out: Path, baselines: bool = True,
+             rule: str = OURS_EXP2) -> dict[str, Any]:
     """Exp. 2 out of sample: the network stores the light circle and heavy triangle of the `train`
     recording; every category's centre (centroid PB, mean imagined series, its precision and weights)
     comes from the training trials; the trials of the `test` recording are classified."""
@@ -271,9 +275,10 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, An
     predictions, in_sample, shrinkage = {}, {}, {}
     for mode in ("open_loop", "closed_loop"):
         predictions[mode], shrinkage[mode] = _exp2_rules(net, fit_true, fit["firsts"], subject[mode], subject["firsts"],
-                                                         fit[mode], everyone)
-        in_sample[mode] = _exp2_rules(net, fit_true, fit["firsts"], fit[mode], fit["firsts"], fit[mode], everyone)[0]
-    ours = predictions["closed_loop"][OURS_EXP2]
+                                                         fit[mode], everyone, train["series"], test["series"])
+        in_sample[mode] = _exp2_rules(net, fit_true, fit["firsts"], fit[mode], fit["firsts"], fit[mode], everyone,
+                                      train["series"], train["series"])[0]
+    ours = predictions["closed_loop"][rule]
     centres = centroids(fit["open_loop"], fit_true)
     predicted = predictions["open_loop"]["pb_distance"]
     star = labels.index("heavy-star")
@@ -283,7 +288,7 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, An
                   f"Exp. 2: only light circle and heavy triangle trained (Fig. 5.14), test trials\n({run})",
                   subject["open_loop"], true, predicted, trained_refs, centres=centres)
     figs.pb_space(out / "categorize-exp2-pb-space-closed-loop.png",
-                  f"Exp. 2, closed loop, Mahalanobis distance to the mean imagined series, test trials\n({run})",
+                  f"Exp. 2, closed loop, labels by {rule}, test trials\n({run})",
                   subject["closed_loop"], true, ours, trained_refs, centres=centroids(fit["closed_loop"], fit_true))
     figs.retrieval(out / "categorize-exp2-generation.png",
                    f"Heavy star generated from its centroid PB, untrained (Fig. 5.12 right)\n({run})", protos[star],
@@ -295,10 +300,10 @@ def run_exp2(train, test, seed: int, max_epochs: int, out: Path) -> dict[str, An
         "trained_categories_error_rate": two_error,
         "error_rate": error_rate(predicted, true),
         "closed_loop_imagery_error_rate": error_rate(predictions["closed_loop"]["imagery"], true),
-        "ours_rule": f"closed_loop/{OURS_EXP2}", "ours_error_rate": error_rate(ours, true),
+        "ours_rule": f"closed_loop/{rule}", "ours_error_rate": error_rate(ours, true),
         "imagery_precision_shrinkage": shrinkage,
         "methods": _errors(predictions, true), "in_sample_methods": _errors(in_sample, fit_true),
-        **_baselines(train, test, labels, protos, seed),
+        **(_baselines(train, test, labels, protos, seed) if baselines else {}),
         "closed_loop_imagery_misclassified": _wrong(predictions["closed_loop"]["imagery"], true),
         "ours_misclassified": _wrong(ours, true),
         "diagonal_ours_misclassified": _wrong(predictions["closed_loop"]["imagined_centroid_weighted"], true),
@@ -403,8 +408,8 @@ def run(protocol: CategorizeProtocol, echo=print) -> dict[str, Any]:
         test = _recording(protocol.test_dataset, protocol.test_dataset_seed, echo)
         if test["meta"].get("seed") == train["meta"].get("seed"):
             raise ValueError(f"the test recording {protocol.test_dataset} has the training recording's seed")
-        run_exp = run_exp1 if exp == 1 else run_exp2
-        result = run_exp(train, test, seed, max_epochs, out, *((protocol.save_classifier,) if exp == 1 else ()))
+        result = (run_exp1(train, test, seed, max_epochs, out, protocol.save_classifier, protocol.baselines) if exp == 1
+                  else run_exp2(train, test, seed, max_epochs, out, protocol.baselines, protocol.exp2_rule))
         tested = {"test_set": protocol.test_set, "test_seed": protocol.test_seed, "test_dataset": str(protocol.test_dataset),
                   "test_dataset_meta": test["meta"]}
     result.update({"protocol": protocol.model_dump(mode="json"), "seed": seed, "dataset": str(protocol.dataset),

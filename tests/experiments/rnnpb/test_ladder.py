@@ -37,7 +37,8 @@ def test_each_data_set_is_tested_on_its_own_held_out_recording():
 
 
 def test_the_ladder_reuses_matching_runs_runs_the_others_and_tabulates_every_rung(tmp_path, monkeypatch):
-    ladder = CategorizeLadderProtocol(exp=2, test_seed=500, seeds=3, out=tmp_path / "out", datasets=tmp_path)
+    ladder = CategorizeLadderProtocol(exp=2, test_seed=500, seeds=3, out=tmp_path / "out", datasets=tmp_path,
+                                      exp2_rule="imagined_centroid_mahalanobis")  # the last rung: no rung added
     protocols = run_protocols(ladder)
     _write(protocols[0], _run_json(protocols[0], 0))
     _write(protocols[1], _run_json(protocols[1], 1))
@@ -63,4 +64,58 @@ def test_the_ladder_reuses_matching_runs_runs_the_others_and_tabulates_every_run
     table = (tmp_path / "out" / "categorize-ladder-exp2-heldout500.md").read_text()
     assert "| 0 | the thesis's rule" in table and "| 4/80 | 5/80 | 6/80 | 6.25 % |" in table
     assert summary["commands"][1] == (f"enact experiment categorize --exp 2 --seed 1 --dataset-seed 1 --dataset "
-                                      f"{tmp_path}/bricks-dataset-seed1.npz --test-seed 501")
+                                      f"{tmp_path}/bricks-dataset-seed1.npz --test-seed 501 "
+                                      "--exp2-rule imagined_centroid_mahalanobis")
+
+
+def test_without_a_test_seed_the_ladder_tests_each_data_set_on_its_dev_recording(tmp_path, monkeypatch):
+    ladder = CategorizeLadderProtocol(exp=2, seeds=2, out=tmp_path / "out", datasets=tmp_path, baselines=False,
+                                      exp2_rule="imagined_centroid_mahalanobis")
+    protocols = run_protocols(ladder)
+    assert [(p.test_set, p.test_dataset_seed, p.baselines) for p in protocols] == [("dev", 1000, False),
+                                                                                   ("dev", 1001, False)]
+    ran = []
+
+    def fake_run(protocol, echo):
+        ran.append(protocol)
+        data = _run_json(protocol, protocol.dataset_seed)
+        for key in ("mlp_error_rate", "svc_error_rate", "mlp_prototypes_error_rate", "svc_prototypes_error_rate"):
+            del data[key]  # --no-baselines
+        return data
+
+    monkeypatch.setattr(categorization, "run", fake_run)
+    summary = run_ladder(ladder, echo=lambda line: None)
+    assert ran == protocols and summary["test_set"] == "dev" and summary["test_seeds"] == [1000, 1001]
+    assert all(row["rung"] is not None for row in summary["rungs"])  # no baseline rows
+    assert summary["rungs"][0]["errors"] == [4, 5]
+    assert (tmp_path / "out" / "categorize-ladder-exp2-dev.md").exists()
+    assert summary["commands"][0].endswith("--dataset-seed 0 --dataset " f"{tmp_path}/bricks-dataset.npz --no-baselines "
+                                           "--exp2-rule imagined_centroid_mahalanobis")
+
+
+def test_an_exp2_rule_other_than_the_last_rung_is_ours_and_every_candidate_gets_a_row(tmp_path, monkeypatch):
+    from experiments.rnnpb.rules import EXP2_CANDIDATES
+
+    ladder = CategorizeLadderProtocol(exp=2, test_seed=700, seeds=2, out=tmp_path / "out", datasets=tmp_path,
+                                      exp2_rule="imagined_centroid_gaussian")
+    protocols = run_protocols(ladder)
+    assert all(p.exp2_rule == "imagined_centroid_gaussian" for p in protocols)
+
+    def fake_run(protocol, echo):
+        data = _run_json(protocol, protocol.dataset_seed)
+        for i, rule in enumerate(EXP2_CANDIDATES):  # C0 keeps its error; C1.. get 10 + i + s of 80
+            if rule != "imagined_centroid_mahalanobis":
+                data["methods"]["closed_loop"][rule] = (10 + i + protocol.dataset_seed) / 80
+        data["ours_rule"] = f"closed_loop/{protocol.exp2_rule}"
+        return data
+
+    monkeypatch.setattr(categorization, "run", fake_run)
+    summary = run_ladder(ladder, echo=lambda line: None)
+    rungs = [row for row in summary["rungs"] if row["rung"] is not None]
+    assert len(rungs) == len(RUNGS[2]) + 1 and rungs[-1]["rule"] == "imagined_centroid_gaussian"
+    assert rungs[-1]["errors"] == [12, 13] and summary["ours_rule"] == "closed_loop/imagined_centroid_gaussian"
+    candidates = {row["candidate"]: row["errors"] for row in summary["rungs"] if "candidate" in row}
+    assert list(candidates) == list(EXP2_CANDIDATES)
+    assert candidates["imagined_centroid_mahalanobis"] == [4, 5] and candidates["imagined_observed_mahalanobis"] == [14, 15]
+    assert summary["commands"][1].endswith("--test-seed 701 --exp2-rule imagined_centroid_gaussian")
+    assert "| candidate | candidate C2:" in summary["table"]
