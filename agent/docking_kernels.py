@@ -60,50 +60,34 @@ def _block_sum(a, start, n):
     return total
 
 
-# numpy splits a sum of more than 128 numbers in two halves (the first a multiple of 8) and adds
-# their sums. A cached numba function must not call itself, so each level of that recursion is a
-# function of its own; five levels hold the 1,024 feature units a DockingConfig allows and more.
-@njit(cache=True)
-def _halves_sum1(a, start, n):
-    if n <= 128:
-        return _block_sum(a, start, n)
-    half = n // 2 - (n // 2) % 8
-    return _block_sum(a, start, half) + _block_sum(a, start + half, n - half)
-
-
-@njit(cache=True)
-def _halves_sum2(a, start, n):
-    if n <= 128:
-        return _block_sum(a, start, n)
-    half = n // 2 - (n // 2) % 8
-    return _halves_sum1(a, start, half) + _halves_sum1(a, start + half, n - half)
-
-
-@njit(cache=True)
-def _halves_sum3(a, start, n):
-    if n <= 128:
-        return _block_sum(a, start, n)
-    half = n // 2 - (n // 2) % 8
-    return _halves_sum2(a, start, half) + _halves_sum2(a, start + half, n - half)
-
-
-@njit(cache=True)
-def _halves_sum4(a, start, n):
-    if n <= 128:
-        return _block_sum(a, start, n)
-    half = n // 2 - (n // 2) % 8
-    return _halves_sum3(a, start, half) + _halves_sum3(a, start + half, n - half)
-
-
-MAX_SUMMED = 1800  # the longest array _pairwise_sum adds in numpy's order (four levels of halves)
-
-
 @njit(cache=True)
 def _pairwise_sum(a, start, n):
-    """sum(a[start:start + n]) in numpy's order (pairwise), for n <= MAX_SUMMED."""
-    if n > MAX_SUMMED:
-        raise ValueError("too many numbers for the pairwise sum")
-    return _halves_sum4(a, start, n)
+    """sum(a[start:start + n]) in numpy's order: a sum of more than 128 numbers is split in two
+    halves (the first a multiple of 8) whose sums are added. A cached numba function must not call
+    itself, so the recursion runs on an explicit stack (post-order: both halves, then their sum)."""
+    depth = 128  # two entries wait per level of halving: room for any n an int64 can count
+    node_start, node_count = np.empty(depth, np.int64), np.empty(depth, np.int64)
+    node_split = np.zeros(depth, np.bool_)  # True: both halves are summed, add them
+    values = np.empty(depth)
+    nodes, sums = 1, 0
+    node_start[0], node_count[0] = start, n
+    while nodes:
+        nodes -= 1
+        s, m = node_start[nodes], node_count[nodes]
+        if node_split[nodes]:
+            node_split[nodes] = False
+            sums -= 1
+            values[sums - 1] = values[sums - 1] + values[sums]  # left + right
+        elif m <= 128:
+            values[sums] = _block_sum(a, s, m)
+            sums += 1
+        else:
+            half = m // 2 - (m // 2) % 8
+            node_start[nodes], node_count[nodes], node_split[nodes] = s, m, True
+            node_start[nodes + 1], node_count[nodes + 1] = s + half, m - half  # the right half, second
+            node_start[nodes + 2], node_count[nodes + 2] = s, half  # the left half, first
+            nodes += 3
+    return values[0]
 
 
 @njit(cache=True)

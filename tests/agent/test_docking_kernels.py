@@ -12,7 +12,7 @@ from agent.docking import DockingAgent, DockingConfig
 
 def test_pairwise_sum_adds_in_numpys_order():
     rng = np.random.default_rng(0)
-    for n in [*range(1, 300), 511, 512, 1000, 1024, kernels.MAX_SUMMED]:
+    for n in [*range(1, 300), 511, 512, 1000, 1024, 1800, 5003, 70001]:
         a = rng.random(n) * np.exp(rng.normal(size=n) * 4)  # spread magnitudes: the order shows
         assert kernels._pairwise_sum(a, 0, n) == a.sum(), n
 
