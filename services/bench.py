@@ -214,7 +214,7 @@ def _sdk_pool(endpoint: str, frame: np.ndarray, protocol: int, rpc, robots: int,
             rpc("tasks.delete", {"task_id": task["id"]})
         for link in links:
             link.close()
-    return {"robots": robots, "steps_per_s": done / elapsed}
+    return {"robots": robots, "steps_per_s": done / elapsed, "steps_per_robot": list(counts)}
 
 
 class _NoSession:
@@ -249,6 +249,7 @@ def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int 
                                   zenoh_listen=[]), _NoSession())  # type: ignore[arg-type]
     variants: list[Any] = [*protocols, "reference"] if learner_paths else list(protocols)
     timings: dict[Any, dict[str, list[float]]] = {v: {"encode_us": [], "decode_us": [], "agent_us": []} for v in variants}
+    learned = {v: 0 for v in variants}  # transitions the tasks learned: the same work on every path
     decoders = {agent._on_step: lambda key, payload: wire.decode_step(payload, robot=wire.last_chunk(key, 3), max_bytes=1 << 22),
                 agent._on_event: lambda key, payload: wire.decode_event(payload, robot=wire.last_chunk(key, 3), max_bytes=1 << 22),
                 agent._on_sensor: lambda key, payload: wire.decode_sensor(payload, robot=wire.last_chunk(key, 3), stream="camera",
@@ -280,10 +281,12 @@ def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int 
         for handler, key, payload in messages:
             handler(key, payload, None)
         timings[variant]["agent_us"].append((time.perf_counter() - started) / steps * 1e6)
+        learned[variant] += agent.by_robot[robot].counts["steps"]
         if agent.drops.as_list():
             raise RuntimeError(f"the in-process agent dropped messages: {agent.drops.as_list()}")
     return {p: {**{name: float(np.median(values)) for name, values in t.items()},
-                **{f"{name}_min": float(np.min(values)) for name, values in t.items()}} for p, t in timings.items()}
+                **{f"{name}_min": float(np.min(values)) for name, values in t.items()},
+                "steps_learned": learned[p]} for p, t in timings.items()}
 
 
 def _echo_baseline(session: zenoh.Session, endpoint_port: int, frame: np.ndarray, rounds: int) -> list[float]:
@@ -384,11 +387,13 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
                     rpc("tasks.delete", {"task_id": t["id"]})
         sdk: dict[int, list[dict[str, Any]]] = {p: [] for p in protocols}
         sdk_pools: dict[tuple[int, int], list[float]] = {}
+        sdk_pool_steps: dict[tuple[int, int], list[list[int]]] = {}
         for protocol in order:
             sdk[protocol].append(_sdk_round_trip(agent_ep, frame, protocol, rpc, max(1, rounds // 2)))
             for count in sdk_robots:
-                sdk_pools.setdefault((count, protocol), []).append(
-                    _sdk_pool(agent_ep, frame, protocol, rpc, count, seconds / 2)["steps_per_s"])
+                pool = _sdk_pool(agent_ep, frame, protocol, rpc, count, seconds / 2)
+                sdk_pools.setdefault((count, protocol), []).append(pool["steps_per_s"])
+                sdk_pool_steps.setdefault((count, protocol), []).append(pool["steps_per_robot"])
 
         in_process = _in_process(frame, protocols, max(50, rounds // 10), learner_paths=True)
         reference = in_process["reference"]
@@ -396,7 +401,9 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
             "protocol": protocols[0], "compiled_agent_us": in_process[protocols[0]]["agent_us"],
             "reference_agent_us": reference["agent_us"],
             "compiled_over_reference": in_process[protocols[0]]["agent_us"] / reference["agent_us"],
-            "compiled_over_reference_min": in_process[protocols[0]]["agent_us_min"] / reference["agent_us_min"]}
+            "compiled_over_reference_min": in_process[protocols[0]]["agent_us_min"] / reference["agent_us_min"],
+            "steps_learned": {"compiled": in_process[protocols[0]]["steps_learned"],
+                              "reference": reference["steps_learned"]}}
         result["protocols"] = {}
         for protocol in protocols:
             trip = _percentiles(latency[protocol])
@@ -413,7 +420,8 @@ def run_runtime_bench(rounds: int, seconds: float, robot_counts: list[int], out:
                         "p99_us": float(np.mean([b["p99_us"] for b in blocks])),
                         "steps_per_s": float(np.mean([b["steps_per_s"] for b in blocks])), "blocks": blocks,
                         "pooled": [{"robots": count, "steps_per_s": float(np.mean(sdk_pools[(count, protocol)])),
-                                    "blocks": sdk_pools[(count, protocol)]} for count in sdk_robots]},
+                                    "blocks": sdk_pools[(count, protocol)],
+                                    "steps_per_robot": sdk_pool_steps[(count, protocol)]} for count in sdk_robots]},
             }
         first = result["protocols"][str(protocols[0])]
         result["round_trip"], result["throughput"] = first["round_trip"], first["throughput"]  # (as before v2)

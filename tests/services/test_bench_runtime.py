@@ -15,6 +15,9 @@ def test_the_runtime_bench_measures_every_path_without_drops(tmp_path):
     # two ABBA blocks of rounds / 2 steps each: every step was answered
     assert figures["round_trip"]["n"] == 60 and [b["n"] for b in figures["sdk"]["blocks"]] == [30, 30]
     assert [row["drops"] for row in figures["throughput"]] == [0]  # the agent dropped none of the robots' steps
-    assert figures["throughput"][0]["steps_per_s"] > 0 and figures["sdk"]["pooled"][0]["steps_per_s"] > 0
-    paths = result["learner_paths"]  # both learner paths ran in process, beside each other
-    assert paths["compiled_agent_us"] > 0 and paths["reference_agent_us"] > 0
+    pooled = figures["sdk"]["pooled"][0]
+    # each SDK robot of the pool was served (a starved one would stop at 0), in both ABBA blocks
+    assert len(pooled["steps_per_robot"]) == 2 and all(min(block) > 0 for block in pooled["steps_per_robot"])
+    # both learner paths did the same work: every block's task learned the same transitions
+    learned = result["learner_paths"]["steps_learned"]
+    assert learned["compiled"] == learned["reference"] > 0
