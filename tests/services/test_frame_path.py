@@ -1,7 +1,6 @@
 """One camera frame, from the robot's publish to the motor command it gets back, passes through at most
-six of our modules (issue 12): the callback's hand-off, the agent service, the wire format, the task's
-step assembly, the preprocessing and the docking network. The network is one module in two files:
-its equations (agent/docking.py) and their compiled kernels (agent/docking_kernels.py)."""
+six of our files (issue 12): the callback's hand-off, the agent service, the wire format, the task's
+step assembly, the preprocessing and the docking network."""
 
 from __future__ import annotations
 
@@ -58,5 +57,4 @@ def test_a_camera_frame_passes_through_at_most_six_of_our_files(client, stack):
     files.add("services/bus.py")  # the Zenoh callback that queues the sample runs on Zenoh's thread
     assert "sim/preprocess.py" in files and "agent/docking.py" in files  # the frame was preprocessed and learned
     assert files == {"services/bus.py", "services/agent_service.py", "clients/wire.py",
-                     "services/tasks/agent_runtime.py", "sim/preprocess.py", "agent/docking.py",
-                     "agent/docking_kernels.py"}
+                     "services/tasks/agent_runtime.py", "sim/preprocess.py", "agent/docking.py"}

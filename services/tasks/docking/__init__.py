@@ -34,7 +34,7 @@ def preset_entry(params: Mapping[str, Any]) -> tuple[str, ...]:
 
 
 def warm_up() -> None:
-    from agent.docking_kernels import warm_up as compile_kernels  # numba: only where an agent runs
+    from agent.docking import warm_up_compiled as compile_kernels  # numba: only where an agent runs
     from sim.preprocess import warm_up as prepare_preprocessing
 
     compile_kernels()

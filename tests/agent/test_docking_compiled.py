@@ -1,11 +1,11 @@
-"""The compiled docking steps (agent.docking_kernels) against the numpy reference, bit for bit."""
+"""The compiled docking steps (agent.docking.compiled_*) against the numpy reference, bit for bit."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from agent import docking_kernels as kernels
+from agent import docking
 from agent.base import Diverged
 from agent.docking import DockingAgent, DockingConfig
 
@@ -14,7 +14,7 @@ def test_pairwise_sum_adds_in_numpys_order():
     rng = np.random.default_rng(0)
     for n in [*range(1, 300), 511, 512, 1000, 1024, 1800, 5003, 70001]:
         a = rng.random(n) * np.exp(rng.normal(size=n) * 4)  # spread magnitudes: the order shows
-        assert kernels._pairwise_sum(a, 0, n) == a.sum(), n
+        assert docking._pairwise_sum(a, 0, n) == a.sum(), n
 
 
 def test_squared_length_follows_einsum():
@@ -22,7 +22,7 @@ def test_squared_length_follows_einsum():
     for n in (1, 2, 7, 8, 9, 15, 320, 321):
         rows = rng.random((20, n)) * np.exp(rng.normal(size=(20, n)) * 3)
         expected = np.einsum("ij,ij->i", rows, rows)
-        assert [kernels._squared_length(r) for r in rows] == expected.tolist(), n
+        assert [docking._squared_length(r) for r in rows] == expected.tolist(), n
 
 
 def _episodes(compiled: bool, config: DockingConfig, steps: int = 1500, seed: int = 3):
@@ -77,19 +77,19 @@ def test_a_non_finite_update_writes_nothing(compiled):
 def test_mirrored_and_checked_input_follow_the_reference():
     rng = np.random.default_rng(3)
     I = rng.random(320)
-    np.testing.assert_array_equal(kernels.mirrored(I, 32), I.reshape(10, 32)[:, ::-1].reshape(-1))
-    ok, normalised = kernels.checked_input(I, True)
+    np.testing.assert_array_equal(docking.compiled_mirror(I, 32), I.reshape(10, 32)[:, ::-1].reshape(-1))
+    ok, normalised = docking.compiled_checked_input(I, True)
     assert ok and normalised.tolist() == (I / np.linalg.norm(I)).tolist()
-    assert kernels.checked_input(np.zeros(320), True)[0]  # all zero stays all zero
+    assert docking.compiled_checked_input(np.zeros(320), True)[0]  # all zero stays all zero
     for bad in (np.nan, np.inf):
         I[7] = bad
-        assert not kernels.checked_input(I, False)[0]
+        assert not docking.compiled_checked_input(I, False)[0]
 
 
 def test_all_finite_sees_one_bad_number_anywhere():
     W, Q, trace = np.ones((4, 320)), np.ones((4, 4)), np.zeros((4, 4))
-    assert kernels.all_finite(W, Q, trace)
+    assert docking.compiled_all_finite(W, Q, trace)
     for array, index in ((W, (3, 319)), (Q, (0, 0)), (trace, (2, 1))):
         array[index] = np.nan
-        assert not kernels.all_finite(W, Q, trace)
+        assert not docking.compiled_all_finite(W, Q, trace)
         array[index] = 0.5
