@@ -44,7 +44,7 @@ from services.checkpoints import CheckpointCapError, CheckpointError, Checkpoint
 from services.episode_log import EpisodeLogWriter, log_directory
 from services.settings import Settings
 from services.settings_models import SettingsError, resolve
-from services.tasks import KIND_NAMES, all_kinds, get_kind
+from services.tasks import KIND_NAMES, get_kind, warm_up_kinds
 from services.tasks.agent_runtime import COUNTERS, Task
 from services.tasks.labelled import SERIES_KEY as LABELLED_SERIES_KEY
 from services.tasks.presets import UnknownPreset, resolve_settings
@@ -154,9 +154,7 @@ class AgentService:
     # --- lifecycle -------------------------------------------------------------------------
 
     def start(self) -> "AgentService":
-        for kind in all_kinds():  # before the agent is announced, not on a robot's first step
-            if kind.warm_up is not None:
-                kind.warm_up()
+        warm_up_kinds()  # before the agent is announced, not on a robot's first step
         s = self.session
         backlog = self.settings.max_backlog_per_robot  # per robot, served in turn (services/bus.Inbox)
         self._declared = [

@@ -239,11 +239,9 @@ def _in_process(frame: np.ndarray, protocols: list[int], steps: int, pairs: int 
 
     from services.agent_service import AgentService
     from services.settings import Settings
-    from services.tasks import all_kinds
+    from services.tasks import warm_up_kinds
 
-    for kind in all_kinds():  # AgentService.start() does this; it is not started here
-        if kind.warm_up is not None:
-            kind.warm_up()
+    warm_up_kinds()  # AgentService.start() does this; it is not started here
 
     agent = AgentService(Settings(checkpoint_dir=Path(tempfile.mkdtemp(prefix="enact-bench-")), zenoh_connect=[],
                                   zenoh_listen=[]), _NoSession())  # type: ignore[arg-type]

@@ -29,4 +29,11 @@ def all_kinds() -> list[TaskKind]:
     return [get_kind(name) for name in KIND_NAMES]
 
 
-__all__ = ["KIND_NAMES", "AgentSide", "RobotSide", "TaskKind", "UnknownKind", "all_kinds", "get_kind"]
+def warm_up_kinds() -> None:
+    """What every kind's agent side runs once before an agent takes robots (TaskKind.warm_up)."""
+    for kind in all_kinds():
+        if kind.warm_up is not None:
+            kind.warm_up()
+
+
+__all__ = ["KIND_NAMES", "AgentSide", "RobotSide", "TaskKind", "UnknownKind", "all_kinds", "get_kind", "warm_up_kinds"]
