@@ -95,8 +95,8 @@ def colour_mask(rgb: np.ndarray, bands: Bands = RED_BANDS) -> np.ndarray:
 
 # A frame's mask by table look-up: `colour_mask` of all 2^24 RGB colours, one bit each (2 MiB per
 # colour range), built once per range with colour_mask itself, so the masks are the same pixel for
-# pixel (tests/sim/test_preprocess.py). Converting and thresholding a 160 x 60 crop in OpenCV costs
-# ~40 us a frame on the agent's hot path; the look-up ~10 us.
+# pixel (tests/sim/test_preprocess.py). Converting and thresholding the docking crop (160 x 60) in
+# OpenCV took 55 us a frame on the loaded dev VM, the look-up 18 us.
 _COLOUR_TABLES: dict[Bands, np.ndarray] = {}
 
 
@@ -131,8 +131,14 @@ def table_mask(rgb: np.ndarray, bands: Bands = RED_BANDS) -> np.ndarray:
 
 
 def warm_up() -> None:
-    """Compile the look-up and build the default (red) table: ~0.2 s, not on a robot's first step."""
-    table_mask(np.zeros((2, 2, 3), np.uint8))
+    """Build the default (red) table (~0.1 s) and compile the look-up for every kind of crop it
+    meets: whole rows or a narrower ROI, of a frame of its own or read-only in a received payload
+    (numba compiles each apart, ~0.4 s, which must not fall on a robot's first step)."""
+    frame = np.zeros((4, 4, 3), np.uint8)
+    received = np.frombuffer(frame.tobytes(), np.uint8).reshape(frame.shape)
+    for image in (frame, received):
+        table_mask(image[1:3])
+        table_mask(image[1:3, 1:3])
 
 
 def red_mask(rgb: np.ndarray) -> np.ndarray:

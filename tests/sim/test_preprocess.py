@@ -168,3 +168,12 @@ def test_the_table_look_up_gives_opencvs_mask_pixel_for_pixel(color):
     assert kept > 10  # the frames did hit the range
     crop = rng.integers(0, 256, (20, 40, 3), dtype=np.uint8)[:, ::2]  # not contiguous
     np.testing.assert_array_equal(table_mask(crop, bands), colour_mask(crop, bands))
+
+
+def test_warm_up_compiles_the_look_up_for_every_crop_an_agent_meets():
+    from sim import preprocess
+
+    preprocess.warm_up()
+    kinds = {(args[0].layout, args[0].mutable) for args in preprocess._mask_by_table.signatures}
+    # whole rows (C) or a narrower ROI (A), of the agent's own frame or read-only in a payload
+    assert {("C", True), ("A", True), ("C", False), ("A", False)} <= kinds
