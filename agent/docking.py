@@ -66,6 +66,11 @@ class DockingConfig(BaseModel):
     lr_final: float = Field(1.0, ge=0, le=1, description="beyond the thesis if < 1: after lr_decay_start learning "
                             "episodes both rates fall linearly to this fraction over lr_decay_trials episodes, then "
                             "stay (stochastic-approximation step sizes let the greedy policy settle)")
+    beta_a_final: float | None = Field(None, gt=0, le=1e4, description="beyond the thesis if set: beta_a_train "
+                                       "rises geometrically to this value on the rate decay's clock (lr_decay_start, "
+                                       "lr_decay_trials). SARSA learns the values of the policy it follows, so a fixed "
+                                       "temperature whose values shrink explores more and more; a policy that turns "
+                                       "greedy in the limit does not")
     lr_decay_start: int = Field(0, ge=0, le=10**9, description="learning episodes before the rate decay begins")
     lr_decay_trials: int = Field(0, ge=0, le=10**9, description="learning episodes over which the rates fall to "
                                  "lr_final (0: at once)")
@@ -154,13 +159,32 @@ def rectify_normalize(W: np.ndarray, fallback: np.ndarray | None = None) -> np.n
     return W / norms[:, None]
 
 
+def decay_progress(episode: int, decay_start: int, decay_trials: int) -> float:
+    """How far learning episode `episode` (0-based) is along the decay clock: 0 before `decay_start`,
+    then linear up to 1, reached at episode decay_start + decay_trials. The rates and the training
+    temperature both follow this one clock."""
+    if episode < decay_start:
+        return 0.0
+    return 1.0 if decay_trials <= 0 else min(1.0, (episode - decay_start) / decay_trials)
+
+
 def rate_factor(episode: int, decay_start: int, decay_trials: int, lr_final: float) -> float:
     """Multiplier of both learning rates in learning episode `episode` (0-based): 1 before
     `decay_start`, then linear down to `lr_final`, reached at episode decay_start + decay_trials."""
-    if lr_final == 1.0 or episode < decay_start:
+    if lr_final == 1.0:
         return 1.0
-    progress = 1.0 if decay_trials <= 0 else min(1.0, (episode - decay_start) / decay_trials)
-    return 1.0 - (1.0 - lr_final) * progress
+    return 1.0 - (1.0 - lr_final) * decay_progress(episode, decay_start, decay_trials)
+
+
+def training_beta(episode: int, decay_start: int, decay_trials: int, beta_a_train: float,
+                  beta_a_final: float | None) -> float:
+    """Inverse temperature of the action softmax while learning, in learning episode `episode`:
+    beta_a_train, then (with beta_a_final) rising geometrically to beta_a_final on the decay clock,
+    so that the policy turns greedy in the limit while the rates fall (GLIE, Singh et al. 2000)."""
+    if beta_a_final is None or beta_a_final == beta_a_train:
+        return beta_a_train
+    progress = decay_progress(episode, decay_start, decay_trials)
+    return beta_a_train * (beta_a_final / beta_a_train) ** progress
 
 
 def sample_action(probs: np.ndarray, rng: np.random.Generator) -> int:
@@ -572,12 +596,12 @@ class DockingAgent:
         self._in_warmup_episode = self.learning and self.warming_up
         if self._in_warmup_episode:
             self._warmup_views.append(I)
+        if self.learning and not self._in_warmup_episode:
+            self.episodes_learned += 1  # before the first action: the episode's temperature is on its clock
         action = self._act(I)
         self._pending_input = I
         self.trace_Q[:] = 0.0  # traces never cross an episode boundary
         self._pending_action = action
-        if self.learning and not self._in_warmup_episode:
-            self.episodes_learned += 1
         return action
 
     def step(self, reward: float, obs: np.ndarray, terminated: bool, truncated: bool, *,
@@ -727,10 +751,18 @@ class DockingAgent:
                 I = I / norm  # h_j = cos(W_j, I): W rows have length 1 as well
         return I
 
+    @property
+    def beta_a(self) -> float:
+        """The action softmax's inverse temperature now: the training one (on its schedule) while
+        learning, beta_a_test otherwise."""
+        c = self.config
+        if not self.learning:
+            return c.beta_a_test
+        return training_beta(max(self.episodes_learned - 1, 0), c.lr_decay_start, c.lr_decay_trials,
+                             c.beta_a_train, c.beta_a_final)
+
     def _draw(self, s: np.ndarray) -> int:
-        if self.learning:
-            return sample_action(action_probs(self.Q, s, self.config.beta_a_train), self.rng)
-        return sample_action(action_probs(self.Q, s, self.config.beta_a_test), self.eval_rng)
+        return sample_action(action_probs(self.Q, s, self.beta_a), self.rng if self.learning else self.eval_rng)
 
     def _act_valued(self, I: np.ndarray) -> tuple[int, float]:
         """The action drawn for input I and its value v = Q_a . s (Eq. 3.1-3.5)."""
@@ -739,8 +771,8 @@ class DockingAgent:
             s = features(self.W, I, c.beta_s)
             action = self._draw(s)
             return action, value(self.Q, s, action)
-        rng, beta_a = (self.rng, c.beta_a_train) if self.learning else (self.eval_rng, c.beta_a_test)
-        action, v = compiled_act(self.W, self.Q, I, c.beta_s, beta_a, rng.random())
+        rng = self.rng if self.learning else self.eval_rng
+        action, v = compiled_act(self.W, self.Q, I, c.beta_s, self.beta_a, rng.random())
         return int(action), float(v)
 
     def _act(self, I: np.ndarray) -> int:

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.docking import DockingAgent, DockingConfig, features, mirror_input, rate_factor, value, view_prototypes
+from agent.docking import (DockingAgent, DockingConfig, action_probs, features, mirror_input, rate_factor, training_beta,
+                           value, view_prototypes)
 
 
 def clustered_views(rng: np.random.Generator, centres: np.ndarray, per_cluster: int) -> np.ndarray:
@@ -129,6 +130,40 @@ def test_rate_factor_holds_then_falls_linearly_to_the_final_fraction():
     assert all(a >= b for a, b in zip(factors, factors[1:]))
     assert rate_factor(5000, 0, 10, 1.0) == 1.0  # the thesis's constant rates
     assert rate_factor(3, 3, 0, 0.25) == 0.25  # no decay span: the final rate at once
+
+
+def test_training_beta_rises_geometrically_on_the_rate_clock():
+    betas = [training_beta(t, 1000, 1000, 30.0, 300.0) for t in range(2500)]
+    assert betas[:1001] == [30.0] * 1001
+    assert betas[1500] == pytest.approx(30.0 * 10 ** 0.5)  # half-way in log: the geometric mean
+    assert betas[2000] == pytest.approx(300.0) and betas[2499] == pytest.approx(300.0)
+    assert all(a <= b for a, b in zip(betas, betas[1:]))
+    assert training_beta(5000, 0, 10, 30.0, None) == 30.0  # the thesis's constant temperature
+    assert training_beta(3, 3, 0, 30.0, 90.0) == 90.0  # no span: the final temperature at once
+
+
+def test_the_agent_draws_training_actions_at_the_scheduled_temperature():
+    rng = np.random.default_rng(4)
+    inputs = rng.uniform(0, 1, (8, 320))
+    agent = DockingAgent(DockingConfig(n_features=5, beta_a_train=2.0, beta_a_final=50.0, lr_decay_start=1,
+                                       lr_decay_trials=2, q_init_scale=0.5), seed=3)
+    seen = []
+    for episode in range(4):  # episodes 0-3; the rise starts at episode 1 and ends at 3
+        agent.begin_episode(inputs[2 * episode])
+        seen.append(agent.beta_a)
+        agent.step(0.0, inputs[2 * episode + 1], False, True)
+    assert seen == pytest.approx([2.0, 2.0, 10.0, 50.0])
+    agent.learning = False
+    assert agent.beta_a == agent.config.beta_a_test
+    # the compiled draw and the reference draw use the same temperature, so they pick the same actions
+    twins = [DockingAgent(agent.config, seed=8, compiled=compiled) for compiled in (True, False)]
+    for twin in twins:
+        twin.episodes_learned = 2
+    actions = [[twin.begin_episode(x) for x in inputs] for twin in twins]
+    assert actions[0] == actions[1]
+    s = features(twins[0].W, twins[0]._check_obs(inputs[0]), 100.0)
+    sharp, flat = action_probs(twins[0].Q, s, 50.0), action_probs(twins[0].Q, s, 2.0)
+    assert sharp.max() > flat.max()  # a broken schedule (beta stuck at 2) would draw from `flat`
 
 
 def test_rate_decay_scales_both_updates_by_episode_and_survives_a_checkpoint():

@@ -29,9 +29,8 @@ def view(learner: DockingAgent, obs: np.ndarray | None) -> dict[str, Any]:
     if obs is not None:
         I = learner._check_obs(obs)
         s = features(learner.W, I, c.beta_s)
-        beta_a = c.beta_a_train if learner.learning else c.beta_a_test
         out.update(input=matrix(np.asarray(obs).reshape(INPUT_HEIGHT, INPUT_WIDTH)), features=matrix(s),
-                   action_probs=matrix(action_probs(learner.Q, s, beta_a)), winner=int(np.argmax(s)))
+                   action_probs=matrix(action_probs(learner.Q, s, learner.beta_a)), winner=int(np.argmax(s)))
     return out
 
 
