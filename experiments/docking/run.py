@@ -154,11 +154,16 @@ def run_docking(settings: DockingSettings, protocol: DockingProtocol, preset: di
                 checked = evaluate(robots["validation"], task, protocol.select_best)
                 validation_trials += len(checked)
                 selector.offer(trial, sum(e.success for e in checked) / len(checked), learner.W, learner.Q, len(checked))
+                selector.checks[-1].update(value_scale=value_scale(learner.Q), train_beta_a=learner.beta_a)
     selected = selector.restore(learner) if selector is not None else None
 
     with Progress(f"docking {settings.scenario} seed {seed}: test ({test_set(settings)})", test_trials) as testing:
         test = evaluate(robots["test"], task, test_trials, progress=testing)
     successes = int(sum(e.success for e in test))
+    failures = [  # start and end pose (x, y, yaw) of every failed test trial
+        {"trial": k, "start": e.infos[0].get("pose"), "end": e.infos[-1].get("pose")}
+        for k, e in enumerate(test) if not e.success
+    ]
     timer = {"env": sum(r.timer.env for r in robots.values()), "agent": sum(r.timer.agent for r in robots.values()),
              "steps": sum(r.timer.steps for r in robots.values())}
     result = {
@@ -179,10 +184,8 @@ def run_docking(settings: DockingSettings, protocol: DockingProtocol, preset: di
         "test_mean_steps_success": float(np.mean([e.steps for e in test if e.success])) if successes else None,
         "rewards_until_perfect": rewards_until_perfect if settings.scenario == "simple" else None,
         "test_starts": [e.infos[0].get("pose") for e in test],
-        "test_failures": [  # start and end pose (x, y, yaw) of every failed test trial
-            {"trial": k, "start": e.infos[0].get("pose"), "end": e.infos[-1].get("pose")}
-            for k, e in enumerate(test) if not e.success
-        ],
+        "test_failures": failures,
+        "test_failure_summary": failure_summary(failures, robots["test"].world.env.unwrapped),
         "probes": probes,
         "greedy_blocks": greedy_blocks,
         "validation_trials": validation_trials,
@@ -223,6 +226,29 @@ def run_docking(settings: DockingSettings, protocol: DockingProtocol, preset: di
     for robot in robots.values():
         robot.close()
     return result
+
+
+def value_scale(Q) -> float:
+    """Mean over the feature units of their best action's weight: the scale of the values that the
+    training softmax (beta_a Q s) divides between actions."""
+    return float(Q.max(axis=0).mean())
+
+
+def failure_summary(failures: list[dict[str, Any]], world) -> dict[str, int]:
+    """Where the failed test trials ended, against the docking region (the landmark at the origin,
+    the approach along -x): closer than the region (walked past it), at its depth (so off the line)
+    or short of it; and how many ended with heading and lateral offset of opposite sign, the pose in
+    which the landmark looks centred from off the line."""
+    ends = [f["end"] for f in failures]
+    distance = [-x for x, _, _ in ends]
+    return {
+        "failures": len(ends),
+        "ended_closer_than_region": sum(d < world.dock_near for d in distance),
+        "ended_at_region_depth": sum(world.dock_near <= d <= world.dock_far for d in distance),
+        "ended_short_of_region": sum(d > world.dock_far for d in distance),
+        "heading_against_offset": sum(y * yaw < 0 for _, y, yaw in ends),
+        "heading_over_0.1_rad": sum(abs(yaw) > 0.1 for _, _, yaw in ends),
+    }
 
 
 def _blocks(values: list[bool], size: int) -> list[float]:

@@ -96,3 +96,19 @@ def test_a_robot_whose_landmark_is_blue_learns_with_target_color_set_to_blue(tmp
         refused = CliRunner().invoke(make_app(), ["experiment", "docking", *bad, "--out", str(tmp_path / "bad")])
         assert refused.exit_code != 0, bad
     assert not (tmp_path / "bad").exists()
+
+
+def test_failure_summary_sorts_end_poses_against_the_docking_region():
+    from types import SimpleNamespace
+
+    from experiments.docking.run import failure_summary
+
+    world = SimpleNamespace(dock_near=0.35, dock_far=0.55)
+    ends = [(-0.30, 0.06, -0.2),   # walked past the region, landmark centred from the left: heading against offset
+            (-0.45, -0.08, 0.05),  # at the region's depth, right of the line, turned left: against
+            (-0.45, 0.08, 0.02),   # at depth, left of the line and turned left: with the offset
+            (-0.90, 0.00, 0.0)]    # short of the region, on the line
+    summary = failure_summary([{"trial": k, "start": None, "end": e} for k, e in enumerate(ends)], world)
+    assert summary == {"failures": 4, "ended_closer_than_region": 1, "ended_at_region_depth": 2,
+                       "ended_short_of_region": 1, "heading_against_offset": 2, "heading_over_0.1_rad": 1}
+    assert failure_summary([], world)["failures"] == 0

@@ -70,6 +70,11 @@ def test_complex_run_checks_from_full_size_and_tests_the_selected_weights(tmp_pa
     result = run_docking(settings, protocol, preset={"name": "test"})
     checks = result["validation"]
     assert [c["trial"] for c in checks] == [6, 9, 12]  # full size after 6 of 12 trials
+    with np.load(tmp_path / "docking-complex-checks.npz") as saved:  # each check's value scale is its Q's
+        assert [c["value_scale"] for c in checks] == pytest.approx([saved[f"Q{k}"].max(0).mean() for k in range(3)],
+                                                                   rel=1e-6)
+    assert all(c["train_beta_a"] == settings.beta_a_train for c in checks)
+    assert result["test_failure_summary"]["failures"] == len(result["test_failures"])
     assert result["validation_trials"] == 6
     failures = result["test_failures"]
     assert len(failures) == 2 - result["test_successes"]
