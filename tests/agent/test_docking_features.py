@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.docking import (DockingAgent, DockingConfig, action_probs, features, mirror_input, rate_factor, training_beta,
+from agent.docking import (DockingAgent, DockingConfig, features, mirror_input, rate_factor, training_beta,
                            value, view_prototypes)
 
 
@@ -155,15 +155,19 @@ def test_the_agent_draws_training_actions_at_the_scheduled_temperature():
     assert seen == pytest.approx([2.0, 2.0, 10.0, 50.0])
     agent.learning = False
     assert agent.beta_a == agent.config.beta_a_test
-    # the compiled draw and the reference draw use the same temperature, so they pick the same actions
-    twins = [DockingAgent(agent.config, seed=8, compiled=compiled) for compiled in (True, False)]
-    for twin in twins:
-        twin.episodes_learned = 2
-    actions = [[twin.begin_episode(x) for x in inputs] for twin in twins]
-    assert actions[0] == actions[1]
-    s = features(twins[0].W, twins[0]._check_obs(inputs[0]), 100.0)
-    sharp, flat = action_probs(twins[0].Q, s, 50.0), action_probs(twins[0].Q, s, 2.0)
-    assert sharp.max() > flat.max()  # a broken schedule (beta stuck at 2) would draw from `flat`
+    # past the rise, the scheduled agent draws exactly as one trained at beta 50 throughout, in the compiled
+    # and the reference path, and not as one at beta 2 (the same seed gives the same W, Q and draws)
+    views = rng.uniform(0, 1, (60, 320))
+
+    def actions(config, compiled):
+        twin = DockingAgent(config, seed=8, compiled=compiled)
+        twin.episodes_learned = 100  # the clock is past the rise
+        return [twin.begin_episode(x) for x in views]
+
+    scheduled = actions(agent.config, True)
+    assert scheduled == actions(agent.config, False)
+    assert scheduled == actions(agent.config.model_copy(update={"beta_a_train": 50.0, "beta_a_final": None}), True)
+    assert scheduled != actions(agent.config.model_copy(update={"beta_a_final": None}), True)
 
 
 def test_rate_decay_scales_both_updates_by_episode_and_survives_a_checkpoint():
