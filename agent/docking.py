@@ -82,7 +82,7 @@ class DockingConfig(BaseModel):
                                  "then W's rows start on spherical k-means prototypes of those inputs, so each unit "
                                  "wins for one region of view space from the first learning episode (a task keeps "
                                  "at most 20,000 views: warmup_episodes x (max_steps + 1), and that times "
-                                 "n_features at most 1,000,000)")
+                                 "n_features at most 5,000,000)")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,6 +9,11 @@ categorization task; a child process hammers POST /classify, first with extreme 
 (1.797e308 ...: a clean 422), then with valid series (a recognition each, on the agent's classify
 thread). The docking task's learning steps/s in each phase are set side by side with the phases
 without load before and after, in the same run.
+
+`enact bench warmup`: the docking warm-up's spherical k-means (`agent.docking.view_prototypes`, the
+call the agent makes when its last warm-up look ends) timed at the sizes the settings allow and
+refuse. The views are synthetic and all distinct (a tenth of the 320 pixels lit, as a landmark
+mask), the worst case: real looks repeat views, and repeats are merged before the k-means.
 """
 
 from __future__ import annotations
@@ -240,6 +245,34 @@ def run_classify_bench(seconds: float = 20.0, threads: int = 4, out: Path = Path
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
+    return result
+
+
+WARMUP_BENCH_SIZES = ((6_500, 36), (7_540, 288), (15_080, 288), (7_540, 576), (20_000, 250), (20_000, 1_024))
+
+
+def run_warmup_bench(sizes: tuple[tuple[int, int], ...] = WARMUP_BENCH_SIZES, repeats: int = 3,
+                     out: Path = Path("results/bench-warmup.json")) -> dict[str, Any]:
+    from agent.docking import view_prototypes
+    from services.tasks.docking.settings import MAX_WARMUP_VIEWS, MAX_WARMUP_WORK
+
+    rng = np.random.default_rng(0)
+    result: dict[str, Any] = {"machine": MACHINE, "max_warmup_views": MAX_WARMUP_VIEWS,
+                              "max_warmup_work": MAX_WARMUP_WORK, "repeats": repeats, "sizes": []}
+    for views_count, units in sizes:
+        views = rng.random((views_count, 320)) * (rng.random((views_count, 320)) < 0.1)
+        seconds = []
+        for repeat in range(repeats):
+            start = time.perf_counter()
+            view_prototypes(views, units, np.random.default_rng(repeat))
+            seconds.append(time.perf_counter() - start)
+        row = {"views": views_count, "units": units, "work": views_count * units,
+               "allowed": views_count <= MAX_WARMUP_VIEWS and views_count * units <= MAX_WARMUP_WORK,
+               "median_s": round(float(np.median(seconds)), 2), "max_s": round(max(seconds), 2)}
+        result["sizes"].append(row)
+        print(json.dumps(row), flush=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
     return result
 
 

@@ -389,6 +389,17 @@ def bench_classify(
     run_classify_bench(seconds=seconds, threads=threads, out=out)
 
 
+@bench_app.command("warmup")
+def bench_warmup(
+    repeats: Annotated[int, typer.Option(min=1, help="Timings per size (the median is reported)")] = 3,
+    out: Annotated[Path, typer.Option(help="Where the JSON goes")] = Path("results/bench-warmup.json"),
+) -> None:
+    """The docking warm-up's k-means, timed at the view and unit counts the settings allow and refuse."""
+    from services.bench_reliability import run_warmup_bench
+
+    run_warmup_bench(repeats=repeats, out=out)
+
+
 @bench_app.command("learning")
 def bench_learning(
     minutes: Annotated[float, typer.Option(help="Longest run")] = 15.0,

@@ -9,10 +9,11 @@ from pydantic import model_validator
 
 # The warm-up keeps every view it sees (float32, 320 each, in memory and in every checkpoint) and then
 # runs spherical k-means over them in the agent: both are bounded here. A warm-up episode keeps at
-# most max_steps + 1 views. Measured on the 2-core dev VM: 6,500 views x 36 units 3.1 s, 20,000 x 36
-# 6.9 s, 20,000 x 1,024 60 s (so the product is bounded too).
+# most max_steps + 1 views (a simulated look keeps 2). `enact bench warmup` on the 2-core dev VM, beside
+# two experiment runs, all-distinct views (2026-12-25): 6,500 views x 36 units 0.6 s, 7,540 x 288 2.1 s,
+# 7,540 x 576 7.5 s, 20,000 x 250 5.8 s, 20,000 x 1,024 19 s (refused: the product is bounded too).
 MAX_WARMUP_VIEWS = 20_000  # 25.6 MB of views at most
-MAX_WARMUP_WORK = 1_000_000  # views x n_features
+MAX_WARMUP_WORK = 5_000_000  # views x n_features
 
 from agent.docking import DockingConfig
 from sim.docking_config import DockingWorldConfig
@@ -28,7 +29,7 @@ class DockingSettings(ScheduleConfig, DockingStartsConfig, DockingConfig, Dockin
     DockingStartsConfig`'s and the episode schedule's (evaluation blocks, start sets)
     `sim.episodes.ScheduleConfig`'s. The complex scenario's thesis network has 36 feature units, so
     `n_features` defaults to 36 there (4 in the simple scenario). The warm-up's views are bounded:
-    warmup_episodes x (max_steps + 1) <= 20,000, and that times n_features <= 1,000,000.
+    warmup_episodes x (max_steps + 1) <= 20,000, and that times n_features <= 5,000,000.
     """
 
     @model_validator(mode="before")

@@ -54,9 +54,12 @@ def test_the_warm_up_keeps_a_bounded_number_of_views_and_bounded_k_means_work():
         DockingSettings(warmup_episodes=at_most + 1)
     with pytest.raises(ValidationError, match="20,000"):
         DockingSettings(warmup_episodes=20, max_steps=1000)
-    with pytest.raises(ValidationError, match="1,000,000"):
+    with pytest.raises(ValidationError, match="5,000,000"):
         DockingSettings(warmup_episodes=250, n_features=1024)
     DockingSettings(warmup_episodes=250, scenario="complex")  # the presets' warm-up: 6,500 views x 36 units
+    DockingSettings(warmup_episodes=200, max_steps=24, n_features=1000)  # 5,000 views x 1,000: the maximum itself
+    with pytest.raises(ValidationError, match="5,005,000"):
+        DockingSettings(warmup_episodes=200, max_steps=24, n_features=1001)
 
 
 def test_the_largest_docking_learner_s_checkpoint_is_a_few_megabytes():
