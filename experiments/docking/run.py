@@ -122,12 +122,13 @@ def run_docking(settings: DockingSettings, protocol: DockingProtocol, preset: di
     if protocol.select_best:
         selector = BestPolicy(protocol.select_every, max(full_size_trial(settings), protocol.select_every),
                               train_trials, protocol.select_tolerance)
-    validation_trials, warmup_episodes, block = 0, 0, []
+    validation_trials, warmup_episodes, warmup_views, block = 0, 0, 0, []
     with Progress(f"docking {settings.scenario} seed {seed}: training", train_trials) as training:
         while len(train_log) < train_trials:
             episode = robots["train"].run_episode(task)
             if episode.kind == "warmup":
                 warmup_episodes += 1
+                warmup_views += episode.steps + 1  # the start's frame and each step's: the agent keeps them all
                 training.update(note=f"warm-up episode {warmup_episodes}")
                 continue
             if episode.kind == "evaluation":  # the task's own greedy blocks
@@ -176,6 +177,7 @@ def run_docking(settings: DockingSettings, protocol: DockingProtocol, preset: di
         "train_trials": len(train_log),
         "train_rewards": rewards,
         "warmup_episodes": warmup_episodes,
+        "warmup_views": warmup_views,  # the k-means sets min(n_features, distinct views) units; the rest stay random
         "test_set": test_set(settings),
         "test_seed": settings.test_seed,
         "test_trials": test_trials,

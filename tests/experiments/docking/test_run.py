@@ -46,7 +46,8 @@ def test_a_short_simple_run_learns_to_dock_where_the_untrained_network_does_not(
 def test_flags_reach_the_settings_and_the_protocol_and_bad_ones_are_refused(tmp_path):
     data = run(tmp_path, "--scenario", "complex", "--preset", "thesis", "--seed", "2", "--train-trials", "3",
                "--test-trials", "2", "--close-starts", "1.0", "--mirror", "--landmark-depth", "0.4",
-               "--roi-width", "0.8", "--normalize-input", "--eval-every", "0")
+               "--roi-width", "0.8", "--normalize-input", "--eval-every", "0", "--warmup-episodes", "4")
+    assert (data["warmup_episodes"], data["warmup_views"]) == (4, 8)  # a simulated look: its start and one step
     s = data["settings"]
     assert (s["close_starts"], s["mirror"], s["landmark_depth"], s["roi_width"], s["normalize_input"]) == \
         (1.0, True, 0.4, 0.8, True)
