@@ -91,7 +91,10 @@ class DockingConfig(BaseModel):
 
 def softmax(h: np.ndarray, beta: float) -> np.ndarray:
     """exp(beta h_j) / sum_k exp(beta h_k), shifted by max(h) so beta = 100 cannot overflow."""
-    z = np.exp(beta * (h - h.max()))
+    # libm's exp, the one the compiled kernels call, not numpy's: on a CPU with AVX-512 numpy
+    # switches to its own exp, which differs from libm's by one ulp on about 5 % of inputs.
+    shifted = beta * (h - h.max())
+    z = np.fromiter(map(math.exp, shifted.tolist()), float, shifted.size)
     return z / z.sum()
 
 
@@ -261,7 +264,7 @@ def check_mirror_actions(mirror_actions: tuple[int, ...], n_actions: int) -> tup
 # feature units nearly all of its ~200 us went to call overhead. These kernels repeat the numpy
 # path's operations in its order, so on one machine the results are the same to the last bit
 # (tests/agent/test_docking_compiled.py checks it): dot products go through the same BLAS calls as
-# numpy's `@`, `exp` through the same libm, a sum follows numpy's pairwise summation, and a row's
+# numpy's `@`, `exp` is libm's on both paths (softmax), a sum follows numpy's pairwise summation, and a row's
 # squared length numpy's `einsum("ij,ij->i")` (two lanes, eight numbers per round). Every figure
 # measured with the numpy path therefore stands.
 #
