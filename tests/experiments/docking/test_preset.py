@@ -16,6 +16,6 @@ def test_preset_fills_settings_and_protocol_and_flags_win():
     settings, protocol, _ = resolve_run({"scenario": "simple", "train_trials": 5})
     assert settings.beta_a_train == 10.0 and protocol.select_best == 200 and protocol.train_trials == 5
     settings, protocol, preset = resolve_run({"scenario": "complex", "turn_actions": True})
-    assert preset["entry"] == "complex-turns" and settings.turn_step == 0.03 and protocol.train_trials == 3000
+    assert preset["entry"] == "complex-turns" and settings.turn_step == 0.03 and protocol.train_trials == 4000
     settings, protocol, preset = resolve_run({"scenario": "complex", "preset": "thesis"})
     assert settings == DockingSettings(scenario="complex") and protocol.select_best == 0
