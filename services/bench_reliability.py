@@ -254,11 +254,11 @@ WARMUP_BENCH_SIZES = ((6_500, 36), (7_540, 288), (15_080, 288), (7_540, 576), (2
 def run_warmup_bench(sizes: tuple[tuple[int, int], ...] = WARMUP_BENCH_SIZES, repeats: int = 3,
                      out: Path = Path("results/bench-warmup.json")) -> dict[str, Any]:
     from agent.docking import view_prototypes
-    from services.tasks.docking.settings import MAX_WARMUP_VIEWS, MAX_WARMUP_WORK
+    from services.tasks.docking import settings
 
     rng = np.random.default_rng(0)
-    result: dict[str, Any] = {"machine": MACHINE, "max_warmup_views": MAX_WARMUP_VIEWS,
-                              "max_warmup_work": MAX_WARMUP_WORK, "repeats": repeats, "sizes": []}
+    result: dict[str, Any] = {"machine": MACHINE, "max_warmup_views": settings.MAX_WARMUP_VIEWS,
+                              "max_warmup_work": settings.MAX_WARMUP_WORK, "repeats": repeats, "sizes": []}
     for views_count, units in sizes:
         views = rng.random((views_count, 320)) * (rng.random((views_count, 320)) < 0.1)
         seconds = []
@@ -267,7 +267,7 @@ def run_warmup_bench(sizes: tuple[tuple[int, int], ...] = WARMUP_BENCH_SIZES, re
             view_prototypes(views, units, np.random.default_rng(repeat))
             seconds.append(time.perf_counter() - start)
         row = {"views": views_count, "units": units, "work": views_count * units,
-               "allowed": views_count <= MAX_WARMUP_VIEWS and views_count * units <= MAX_WARMUP_WORK,
+               "allowed": settings.warmup_bound_problem(views_count, units) is None,
                "median_s": round(float(np.median(seconds)), 2), "max_s": round(max(seconds), 2)}
         result["sizes"].append(row)
         print(json.dumps(row), flush=True)

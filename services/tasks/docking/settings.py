@@ -15,6 +15,17 @@ from pydantic import model_validator
 MAX_WARMUP_VIEWS = 20_000  # 25.6 MB of views at most
 MAX_WARMUP_WORK = 5_000_000  # views x n_features
 
+
+def warmup_bound_problem(views: int, n_features: int) -> str | None:
+    """Why a warm-up that keeps `views` views for `n_features` units is refused, or None."""
+    if views > MAX_WARMUP_VIEWS:
+        return (f"warmup_episodes x (max_steps + 1) is {views:,} views; at most {MAX_WARMUP_VIEWS:,} "
+                "are kept (memory and checkpoint size)")
+    if views * n_features > MAX_WARMUP_WORK:
+        return (f"warmup_episodes x (max_steps + 1) x n_features is {views * n_features:,}; at most "
+                f"{MAX_WARMUP_WORK:,} (the warm-up's k-means runs in the agent)")
+    return None
+
 from agent.docking import DockingConfig
 from sim.docking_config import DockingWorldConfig
 from sim.docking_starts import DockingStartsConfig
@@ -41,13 +52,9 @@ class DockingSettings(ScheduleConfig, DockingStartsConfig, DockingConfig, Dockin
 
     @model_validator(mode="after")
     def _warmup_is_bounded(self) -> "DockingSettings":
-        views = self.warmup_episodes * (self.max_steps + 1)
-        if views > MAX_WARMUP_VIEWS:
-            raise ValueError(f"warmup_episodes x (max_steps + 1) is {views:,} views; at most {MAX_WARMUP_VIEWS:,} "
-                             "are kept (memory and checkpoint size)")
-        if views * self.n_features > MAX_WARMUP_WORK:
-            raise ValueError(f"warmup_episodes x (max_steps + 1) x n_features is {views * self.n_features:,}; at most "
-                             f"{MAX_WARMUP_WORK:,} (the warm-up's k-means runs in the agent)")
+        problem = warmup_bound_problem(self.warmup_episodes * (self.max_steps + 1), self.n_features)
+        if problem:
+            raise ValueError(problem)
         return self
 
     def part(self, model):
