@@ -24,8 +24,10 @@ at yaw 0 faces +x, i.e. the landmark. The robot's pose is its torso (x, y) and h
   32 x 10 input is made from it on the agent side (sim/preprocess.py, Sec. 3.2), with the grey level
   of `input_grey`.
 * Starts (`reset(options=...)`): `start` "region" (the start trapezoid at the current difficulty,
-  the thesis's), "close" (0.20-0.35 m, closer than the docking region: where an overshoot ends) or
-  "view" (anywhere from 0.20 m to the far edge of the full region, uniform in distance, with the
+  the thesis's), "close" (0.20-0.35 m, closer than the docking region: where an overshoot ends),
+  "aliased" (off the line between the region's near edge and the simple region's far edge, heading
+  at the landmark: the pose in which one frame shows the landmark centred, where most turn-action
+  failures end) or "view" (anywhere from 0.20 m to the far edge of the full region, uniform in distance, with the
   landmark's centre in view: a look around for the view warm-up); `yaw_std` spreads the start
   heading ~ N(0, yaw_std). The Gymnasium seed of `reset` draws the pose and the step noise.
 """
@@ -46,7 +48,7 @@ from sim.docking_config import (ACTION_NAMES, BACKWARD, DOCK_DEPTH, DOCK_WIDTH, 
 from sim.preprocess import centred_roi, docking_input, roi_box
 from sim.world import room, static_box, static_cylinder, static_prism
 
-START_KINDS = ("region", "close", "view")
+START_KINDS = ("region", "close", "aliased", "view")
 FORWARD_STEP_M = FORWARD_STEP  # the defaults; `forward_step` and `side_step` change them per world
 SIDE_STEP_M = SIDE_STEP
 
@@ -57,6 +59,9 @@ DOCK_NEAR, DOCK_FAR = DOCK_CENTRE - DOCK_DEPTH / 2, DOCK_CENTRE + DOCK_DEPTH / 2
 START_NEAR = 0.60
 START_HALF_WIDTH_NEAR, START_WIDENING = 0.10, 0.15
 SIMPLE_DEPTH = 0.30
+# Aliased starts: lateral offset up to this (m), heading at the landmark within this spread (rad,
+# one step's rotation noise).
+ALIASED_MAX_OFFSET, ALIASED_YAW_STD = 0.12, 0.02
 COMPLEX_EXTRA_DEPTH = START_FAR - START_NEAR - SIMPLE_DEPTH  # 1.2 (`start_far` changes it per world)
 
 RED = (*LANDMARK_RED, 1.0)  # the default `landmark_color`
@@ -268,6 +273,8 @@ class DockingEnv(gym.Env):
             raise ValueError(f"unknown reset options {sorted(options)}; only 'difficulty', 'start' and 'yaw_std' are known")
         if start == "close":
             self._sample_close_pose(self.np_random)
+        elif start == "aliased":
+            self._sample_aliased_pose(self.np_random)
         elif start == "view":  # the nearest walkable distance to the far edge of the full region
             near = -WALK_X[1]
             full_depth = SIMPLE_DEPTH if self.scenario == "simple" else SIMPLE_DEPTH + self.complex_extra_depth
@@ -307,6 +314,22 @@ class DockingEnv(gym.Env):
             if self.landmark_in_roi(whole=False):
                 return
         raise RuntimeError("no close pose with the landmark in view")
+
+    def _sample_aliased_pose(self, rng: np.random.Generator) -> None:
+        """A start off the line (dock half-width to ALIASED_MAX_OFFSET), from the docking region's near
+        edge to the simple start region's far edge, turned towards the landmark (yaw = its bearing +
+        N(0, ALIASED_YAW_STD)): the landmark looks centred although the robot is off the line; only the
+        parallax of the two signs tells it apart. Not a thesis start (`reset(options={"start": "aliased"})`)."""
+        far = START_NEAR + SIMPLE_DEPTH
+        for _ in range(1000):
+            distance = self.dock_near + (far - self.dock_near) * rng.random()
+            offset = self.dock_half_width + (ALIASED_MAX_OFFSET - self.dock_half_width) * rng.random()
+            y = offset if rng.random() < 0.5 else -offset
+            yaw = math.atan2(-y, distance) + ALIASED_YAW_STD * rng.standard_normal()
+            self._set_pose(-distance, y, yaw)
+            if self.landmark_in_roi(whole=False):
+                return
+        raise RuntimeError("no aliased pose with the landmark in view")
 
     def step(self, action):
         if self._pose is None:

@@ -9,7 +9,9 @@ experiments alike:
   `gate_step` once `gate_success` of the last `gate_window` training episodes at the current size
   succeeded, with the linear schedule as a floor;
 * a share `close_starts` of the training episodes (beyond the thesis) starts closer than the
-  docking region, where an overshoot ends; `start_yaw_std` spreads training start headings;
+  docking region, where an overshoot ends; a share `aliased_starts` (beyond the thesis) starts off
+  the line near the region, turned towards the landmark (DockingEnv start "aliased"), the pose the
+  turn-action failures end in; `start_yaw_std` spreads training start headings;
 * warm-up episodes are one-step looks from poses anywhere between 0.20 m and the full region's far
   edge (DockingEnv start "view"), heading ~ N(0, view_yaw_std): the frames a learner with a view
   warm-up starts its features on;
@@ -42,6 +44,10 @@ class DockingStartsConfig(BaseModel):
     gate_step: float = Field(0.1, gt=0, le=1, description="gated curriculum: difficulty added at each gate")
     close_starts: float = Field(0.0, ge=0, le=1, description="beyond the thesis: share of training episodes "
                                 "started 0.20-0.35 m from the landmark, closer than the docking region")
+    aliased_starts: float = Field(0.0, ge=0, le=1, description="beyond the thesis: share of training episodes "
+                                  "started off the line (dock half-width to 0.12 m), from the docking region's "
+                                  "near edge to 0.90 m from the landmark and turned towards it, so that it looks "
+                                  "centred; drawn apart from close_starts, which win")
     start_yaw_std: float = Field(0.0, ge=0, le=0.5, description="beyond the thesis: training start headings "
                                  "~ N(0, this) rad (evaluation starts keep heading 0)")
     view_yaw_std: float | None = Field(None, ge=0, le=0.5, description="heading spread (rad) of the warm-up "
@@ -96,6 +102,15 @@ class DockingStarts:
         draw = np.random.default_rng(np.random.SeedSequence([self.seed, 3, int(index)])).random()
         return bool(draw < share)
 
+    def aliased_start(self, index: int) -> bool:
+        """Whether training episode `index` starts aliased (a draw of its own per episode; a close
+        start takes precedence)."""
+        share = self.config.aliased_starts
+        if share <= 0:
+            return False
+        draw = np.random.default_rng(np.random.SeedSequence([self.seed, 4, int(index)])).random()
+        return bool(draw < share) and not self.close_start(index)
+
     def options(self, kind: str, index: int) -> dict[str, Any] | None:
         full = {"difficulty": 1.0} if self.complex else {}
         if kind == "warmup":
@@ -105,6 +120,8 @@ class DockingStarts:
         options: dict[str, Any] = {"difficulty": self.difficulty(index)} if self.complex else {}
         if self.close_start(index):
             options["start"] = "close"
+        elif self.aliased_start(index):
+            options["start"] = "aliased"
         elif self.config.start_yaw_std:
             options["yaw_std"] = self.config.start_yaw_std
         return options or None

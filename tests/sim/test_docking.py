@@ -148,6 +148,29 @@ def test_close_starts_put_the_robot_between_the_stand_and_the_region():
         env.close()
 
 
+def test_aliased_starts_turn_the_robot_towards_the_landmark_from_off_the_line():
+    """Off the line near the region, heading at the landmark: the landmark's tip lies near the image's
+    centre column although the robot is 4-12 cm off the line (heading 0 there shows it off-centre)."""
+    env = DockingEnv(scenario="complex")
+    try:
+        off_centre, off_centre_straight, sides = [], [], set()
+        for k in range(30):
+            _, info = env.reset(seed=k, options={"start": "aliased", "difficulty": 1.0})
+            x, y, yaw = info["pose"]
+            assert 0.35 <= -x <= 0.90 and 0.04 <= abs(y) <= 0.12 and info["in_view"] and not info["success"]
+            assert y * yaw < 0 and abs(yaw - math.atan2(-y, -x)) < 0.1  # at the bearing, within 5 sd of the noise
+            sides.add(y > 0)
+            off_centre.append(abs(env._project(env.landmark_points())[2, 1] - env.width / 2))
+            env._set_pose(x, y, 0.0)
+            off_centre_straight.append(abs(env._project(env.landmark_points())[2, 1] - env.width / 2))
+        assert sides == {True, False}
+        assert np.mean(off_centre) < np.mean(off_centre_straight) / 3
+        _, info = env.reset(seed=0)  # the option does not stick
+        assert info["pose"][2] == 0.0
+    finally:
+        env.close()
+
+
 def test_start_yaw_std_spreads_the_start_heading_with_the_landmark_still_in_view():
     env = DockingEnv(scenario="simple")
     try:

@@ -62,6 +62,19 @@ def test_close_starts_are_a_share_of_training_episodes_drawn_per_episode():
     assert not any(DockingStarts(DockingStartsConfig(), "complex", False, 3).close_start(k) for k in range(100))
 
 
+def test_aliased_starts_are_a_share_of_their_own_and_close_starts_win():
+    plan = DockingStarts(DockingStartsConfig(aliased_starts=0.2), "complex", False, seed=3)
+    aliased = [plan.aliased_start(k) for k in range(2000)]
+    assert 0.17 < np.mean(aliased) < 0.23 and aliased == [plan.aliased_start(k) for k in range(2000)]
+    assert plan.options("training", aliased.index(True))["start"] == "aliased"
+    assert plan.options("evaluation", aliased.index(True)) == {"difficulty": 1.0}  # tests keep the thesis's starts
+    both = DockingStarts(DockingStartsConfig(close_starts=0.5, aliased_starts=0.5), "complex", False, seed=3)
+    kinds = [(both.options("training", k) or {}).get("start") for k in range(2000)]
+    assert not any(both.close_start(k) and both.aliased_start(k) for k in range(2000))
+    assert 0.45 < kinds.count("close") / 2000 < 0.55 and 0.2 < kinds.count("aliased") / 2000 < 0.3  # 0.5 of the rest
+    assert not any(DockingStarts(DockingStartsConfig(), "complex", False, 3).aliased_start(k) for k in range(100))
+
+
 def test_warmup_looks_are_one_step_views_with_the_heading_spread():
     plan = DockingStarts(DockingStartsConfig(), "complex", turn_actions=False, seed=0)
     assert plan.options("warmup", 0) == {"difficulty": 1.0, "start": "view", "yaw_std": 0.05}
