@@ -1,5 +1,5 @@
-"""CLI of the docking experiments: `enact experiment docking`, `docking-ladder`, `docking-bounds` and
-`docking-world`.
+"""CLI of the docking experiments: `enact experiment docking`, `docking-ladder`, `docking-bounds`,
+`docking-world` and `docking-aliasing`.
 
 Every flag is generated from a settings model (services/settings_models.py): the task's
 `DockingSettings` and the experiment's `DockingProtocol`. A preset (`--preset`, default `enact`;
@@ -107,6 +107,21 @@ def register(groups) -> None:
     model_command(groups.experiment, "docking-ladder", [LadderProtocol], ladder,
                   "From the thesis's settings to the enact preset, one deviation a rung "
                   "(experiments/docking/ladder.toml), each rung on held-out starts over several seeds.")
+    def aliasing(given: dict[str, Any]) -> None:
+        from experiments.docking.aliasing import AliasingProtocol, run_aliasing
+
+        try:
+            report = run_aliasing(resolve(AliasingProtocol, given))
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from None
+        typer.echo(json.dumps({k: report[k] for k in ("summary", "aliased_probe")}, indent=2))
+        typer.echo(f"  wrote {report['json']}")
+
+    from experiments.docking.aliasing import AliasingProtocol
+
+    model_command(groups.experiment, "docking-aliasing", [AliasingProtocol], aliasing,
+                  "What a finished docking run's network makes of the aliasing pose: each failure's view beside "
+                  "its on-line twin's, and greedy episodes from aliased starts.")
     model_command(groups.experiment, "docking", [DockingProtocol, DockingSettings], run_command,
                   "Docking by vision (thesis Ch. 3): train, test on the fixed test starts, write JSON and figures.",
                   extra=[PRESET_OPTION], exclude=TASK_ONLY)

@@ -1,0 +1,163 @@
+"""`enact experiment docking-aliasing`: what a trained docking network makes of the aliasing pose.
+
+The turn-action failures end off the line with the heading against the offset, turned towards the
+landmark, so one frame shows it nearly centred (docs/notes/2026-12-25-turns-units.md). This command
+reads a finished `enact experiment docking` run (its JSON and `<tag>-checks.npz`; the tested weights
+are the selected check's) and measures, without training anything:
+
+* `twins`: for every failed test trial, its end pose beside its on-line twin: the pose on the line at
+  the same distance whose heading puts the landmark's front sign at the same image column. The two
+  views differ only by what being off the line changes, chiefly the two signs' parallax. Per pair:
+  the cosine of the two network inputs at the task's 32 columns and at `fine_columns` (does a finer
+  input separate them more?), whether the same feature unit wins (beta_s softmax, Eq. 3.2), and the
+  greedy action at each;
+* `aliased_probe`: greedy episodes (the beta_a -> infinity limit of the test policy) from
+  `probe_trials` aliased starts (DockingEnv start "aliased": 0.04-0.12 m off the line, 0.35-0.90 m
+  out, turned towards the landmark), and from the same positions with heading 0 (`straight`): how
+  often the network docks from the pose it fails in, against the same offsets seen straight on.
+
+Writes <out>/<run tag>-aliasing.json.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class AliasingProtocol(BaseModel):
+    """`enact experiment docking-aliasing`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    run: Path = Field(..., description="a finished `experiment docking` run: its JSON, or the directory holding "
+                      "exactly one (with its -checks.npz, written with --select-best)")
+    fine_columns: int = Field(64, ge=8, le=160, description="columns of the finer input the twins are also compared at")
+    probe_trials: int = Field(60, ge=0, le=10**4, description="aliased starts of the greedy probe (0: none)")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="seeds the probe's starts and step noise")
+    out: Path | None = Field(None, description="output directory (default: the run's)")
+
+
+def run_json(path: Path) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        found = [p for p in sorted(path.glob("docking-*.json")) if not p.name.endswith("-aliasing.json")]
+        if len(found) != 1:
+            raise ValueError(f"{path} holds {len(found)} docking run JSON files; name one")
+        return found[0]
+    if not path.is_file():
+        raise ValueError(f"no run at {path}")
+    return path
+
+
+def tested_weights(result: dict[str, Any], checks_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """W and Q of the check the run tested (its `selected_trial`)."""
+    if not checks_path.is_file():
+        raise ValueError(f"{checks_path} is missing: the run needs --select-best, which stores every check's weights")
+    with np.load(checks_path) as checks:
+        trials = [int(t) for t in checks["trial"]]
+        if result.get("selected_trial") not in trials:
+            raise ValueError(f"the run's selected trial {result.get('selected_trial')} is not among its checks {trials}")
+        k = trials.index(result["selected_trial"])
+        return checks[f"W{k}"].astype(np.float64), checks[f"Q{k}"].astype(np.float64)
+
+
+def twin_pose(x: float, y: float, yaw: float) -> tuple[float, float, float]:
+    """On the line at the same distance, with the landmark (at the origin) at the same bearing in the image."""
+    relative = math.atan2(-y, -x) - yaw  # the landmark's bearing from the heading
+    return x, 0.0, -relative
+
+
+def network_input(frame: np.ndarray, roi, grey: str, bands, columns: int) -> np.ndarray:
+    """The task's preprocessing (sim.preprocess.docking_input) at `columns` columns, normalised as the learner does."""
+    import cv2
+
+    from sim.preprocess import INPUT_HEIGHT, LUMA, roi_box, table_mask
+
+    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
+    crop = frame[top:bottom, left:right]
+    mask = table_mask(crop, bands)
+    if grey == "luminance":
+        kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)
+        small = cv2.resize(kept, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA) @ LUMA / 255.0
+    else:
+        small = cv2.resize(mask, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA) / 255.0
+    I = np.asarray(small, np.float64).reshape(-1)
+    norm = float(np.linalg.norm(I))
+    return I / norm if norm > 0 else I
+
+
+def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
+    from agent.docking import features
+    from services.tasks.docking.settings import DockingSettings
+    from sim.docking import DockingEnv
+    from sim.docking_config import ACTION_NAMES, DockingWorldConfig
+    from sim.preprocess import INPUT_WIDTH
+
+    path = run_json(protocol.run)
+    result = json.loads(path.read_text())
+    if result.get("experiment") != "docking":
+        raise ValueError(f"{path} is not an `experiment docking` result")
+    settings = DockingSettings(**result["settings"])
+    W, Q = tested_weights(result, path.with_name(f"{result['tag']}-checks.npz"))
+    env = DockingEnv(settings.part(DockingWorldConfig))
+    bands = settings.target_color.opencv_bands()
+
+    def view(pose, columns: int = INPUT_WIDTH) -> np.ndarray:
+        env._set_pose(*pose)
+        return network_input(env._observe(), env.roi, settings.input_grey, bands, columns)
+
+    def decide(I: np.ndarray) -> tuple[int, int]:
+        s = features(W, I, settings.beta_s)
+        return int(np.argmax(s)), int(np.argmax(Q @ s))
+
+    try:
+        env.reset(seed=protocol.seed)
+        twins = []
+        for failure in result["test_failures"]:
+            end = tuple(float(v) for v in failure["end"])
+            twin = twin_pose(*end)
+            coarse, coarse_twin = view(end), view(twin)
+            fine, fine_twin = view(end, protocol.fine_columns), view(twin, protocol.fine_columns)
+            (winner, action), (twin_winner, twin_action) = decide(coarse), decide(coarse_twin)
+            twins.append({"trial": failure["trial"], "end": list(end), "twin": list(twin),
+                          "cosine": float(coarse @ coarse_twin), "cosine_fine": float(fine @ fine_twin),
+                          "same_winner": winner == twin_winner,
+                          "greedy_action": ACTION_NAMES[action], "twin_greedy_action": ACTION_NAMES[twin_action]})
+        probe = {"trials": protocol.probe_trials, "aliased_successes": 0, "straight_successes": 0}
+        for k in range(protocol.probe_trials):
+            for heading, key in (("aliased", "aliased_successes"), ("straight", "straight_successes")):
+                env.reset(seed=protocol.seed + k, options={"start": "aliased", "difficulty": 1.0} if settings.scenario == "complex"
+                          else {"start": "aliased"})
+                x, y, yaw = env._pose
+                if heading == "straight":
+                    env._set_pose(x, y, 0.0)
+                obs = env._observe()
+                for _ in range(settings.max_steps):
+                    I = network_input(obs, env.roi, settings.input_grey, bands, INPUT_WIDTH)
+                    obs, reward, terminated, truncated, _ = env.step(decide(I)[1])
+                    if terminated or truncated:
+                        break
+                probe[key] += int(terminated and reward > 0)
+    finally:
+        env.close()
+    summary = {
+        "failures": len(twins),
+        "mean_cosine": float(np.mean([t["cosine"] for t in twins])) if twins else None,
+        "mean_cosine_fine": float(np.mean([t["cosine_fine"] for t in twins])) if twins else None,
+        "same_winner": sum(t["same_winner"] for t in twins),
+        "same_greedy_action": sum(t["greedy_action"] == t["twin_greedy_action"] for t in twins),
+    }
+    out_dir = Path(protocol.out) if protocol.out is not None else path.parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = {"experiment": "docking-aliasing", "run": str(path), "selected_trial": result["selected_trial"],
+              "test_set": result.get("test_set"), "test_seed": result.get("test_seed"),
+              "fine_columns": protocol.fine_columns, "summary": summary, "aliased_probe": probe, "twins": twins,
+              "json": str(out_dir / f"{result['tag']}-aliasing.json")}
+    Path(report["json"]).write_text(json.dumps(report, indent=2))
+    return report
