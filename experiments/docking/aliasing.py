@@ -11,6 +11,10 @@ are the selected check's) and measures, without training anything:
   the cosine of the two network inputs at the task's 32 columns and at `fine_columns` (does a finer
   input separate them more?), whether the same feature unit wins (beta_s softmax, Eq. 3.2), and the
   greedy action at each;
+* `test_replay`: the run's test again, with the tested weights through the same in-process path
+  (`replayed_successes`, beside the run's own `test_successes`), and which actions the network took
+  in the failed and in the docked test episodes (each step's action read off its pose change), with
+  the mean |heading| they ended with: does it turn, and where does the heading error come from?
 * `aliased_probe`: greedy episodes (the beta_a -> infinity limit of the test policy) from
   `probe_trials` aliased starts (DockingEnv start "aliased": 0.04-0.12 m off the line, 0.35-0.90 m
   out, turned towards the landmark), and from the same positions with heading 0 (`straight`): how
@@ -38,6 +42,7 @@ class AliasingProtocol(BaseModel):
     run: Path = Field(..., description="a finished `experiment docking` run: its JSON, or the directory holding "
                       "exactly one (with its -checks.npz, written with --select-best)")
     fine_columns: int = Field(64, ge=8, le=160, description="columns of the finer input the twins are also compared at")
+    replay_test: bool = Field(True, description="replay the run's test starts with the tested weights (~1 min)")
     probe_trials: int = Field(60, ge=0, le=10**4, description="aliased starts of the greedy probe (0: none)")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seeds the probe's starts and step noise")
     out: Path | None = Field(None, description="output directory (default: the run's)")
@@ -90,6 +95,55 @@ def network_input(frame: np.ndarray, roi, grey: str, bands, columns: int) -> np.
     I = np.asarray(small, np.float64).reshape(-1)
     norm = float(np.linalg.norm(I))
     return I / norm if norm > 0 else I
+
+
+def step_action(before, after, forward_step: float, side_step: float) -> str:
+    """The action a step took, read off the pose change (x, y, yaw): a forward or backward step moves
+    `forward_step` along the heading, a sidestep `side_step` across it, a turn neither (the step noise
+    is 0.01 m; a turn's sign is the heading change's, which the 0.02-rad noise can flip)."""
+    from sim.docking_config import ACTION_NAMES
+
+    dx, dy, dyaw = after[0] - before[0], after[1] - before[1], math.remainder(after[2] - before[2], math.tau)
+    cos, sin = math.cos(before[2]), math.sin(before[2])
+    along, across = cos * dx + sin * dy, -sin * dx + cos * dy
+    if abs(along) > forward_step / 2:
+        return ACTION_NAMES[0 if along > 0 else 1]
+    if abs(across) > side_step / 2:
+        return ACTION_NAMES[2 if across > 0 else 3]
+    return ACTION_NAMES[4 if dyaw > 0 else 5]
+
+
+def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray) -> dict[str, Any]:
+    """The run's test with weights W, Q through the in-process path; actions of failed and docked episodes."""
+    from experiments.docking.run import test_starts
+    from experiments.driver import InProcessRobot, evaluate
+    from services.tasks import get_kind
+    from services.tasks.agent_runtime import Task
+    from services.tasks.robot_runtime import RobotWorld
+    from sim.docking_config import ACTION_NAMES
+
+    kind, seed = get_kind("docking"), int(result["seed"])
+    robot = InProcessRobot(RobotWorld("test", kind.make_robot(settings.model_copy(update=test_starts(settings)), seed)))
+    task = Task("aliasing", kind, "test", settings, seed, kind.make_agent(settings, seed),
+                preset={"name": "replay", "entry": None, "figure": None, "command": None})
+    learner = task.learner
+    learner.warmup_left, learner.W, learner.Q = 0, W.copy(), Q.copy()
+    try:
+        episodes = evaluate(robot, task, int(result["test_trials"]))
+    finally:
+        robot.close()
+    out: dict[str, Any] = {"replayed_successes": sum(e.success for e in episodes),
+                           "run_test_successes": result.get("test_successes")}
+    for name, chosen in (("failed", [e for e in episodes if not e.success]), ("docked", [e for e in episodes if e.success])):
+        counts = dict.fromkeys(ACTION_NAMES[: learner.n_actions], 0)
+        for episode in chosen:
+            poses = [info["pose"] for info in episode.infos]
+            for before, after in zip(poses, poses[1:]):
+                counts[step_action(before, after, settings.forward_step, settings.side_step)] += 1
+        total = max(sum(counts.values()), 1)
+        out[name] = {"episodes": len(chosen), "action_shares": {a: n / total for a, n in counts.items()},
+                     "mean_abs_end_heading": float(np.mean([abs(e.infos[-1]["pose"][2]) for e in chosen])) if chosen else None}
+    return out
 
 
 def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
@@ -153,11 +207,12 @@ def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
         "same_winner": sum(t["same_winner"] for t in twins),
         "same_greedy_action": sum(t["greedy_action"] == t["twin_greedy_action"] for t in twins),
     }
+    replay = replay_test(result, settings, W, Q) if protocol.replay_test else None
     out_dir = Path(protocol.out) if protocol.out is not None else path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
     report = {"experiment": "docking-aliasing", "run": str(path), "selected_trial": result["selected_trial"],
               "test_set": result.get("test_set"), "test_seed": result.get("test_seed"),
-              "fine_columns": protocol.fine_columns, "summary": summary, "aliased_probe": probe, "twins": twins,
+              "fine_columns": protocol.fine_columns, "summary": summary, "test_replay": replay, "aliased_probe": probe, "twins": twins,
               "json": str(out_dir / f"{result['tag']}-aliasing.json")}
     Path(report["json"]).write_text(json.dumps(report, indent=2))
     return report

@@ -114,7 +114,7 @@ def register(groups) -> None:
             report = run_aliasing(resolve(AliasingProtocol, given))
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from None
-        typer.echo(json.dumps({k: report[k] for k in ("summary", "aliased_probe")}, indent=2))
+        typer.echo(json.dumps({k: report[k] for k in ("summary", "test_replay", "aliased_probe")}, indent=2))
         typer.echo(f"  wrote {report['json']}")
 
     from experiments.docking.aliasing import AliasingProtocol

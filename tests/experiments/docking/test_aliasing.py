@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments.docking.aliasing import AliasingProtocol, run_aliasing, twin_pose
+from experiments.docking.aliasing import AliasingProtocol, run_aliasing, step_action, twin_pose
 from services.tasks.docking.settings import DockingSettings
 from sim.docking import DockingEnv
 
@@ -30,6 +30,23 @@ def test_the_twin_is_on_the_line_and_shows_the_front_sign_at_the_same_column():
         env.close()
 
 
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -2.0, 3.1])
+def test_each_step_is_read_back_as_the_action_that_made_it(yaw):
+    """The env's own steps, from headings near 0 and across +-pi, with its step noise."""
+    env = DockingEnv(scenario="complex", turn_actions=True)
+    try:
+        env.reset(seed=1)
+        for action, name in enumerate(("forward", "backward", "left", "right", "turn_left", "turn_right")):
+            for k in range(5):
+                env._set_pose(-1.2, 0.1 * k - 0.2, yaw)
+                before = env._pose
+                *_, info = env.step(action)
+                assert step_action(before, info["pose"], env.forward_step, env.side_step) == name or name.startswith("turn")
+                assert step_action(before, info["pose"], env.forward_step, env.side_step).startswith("turn") == name.startswith("turn")
+    finally:
+        env.close()
+
+
 def _fake_run(tmp_path, failures, checks=True):
     """A finished run's files: its JSON and the checks of a small random network."""
     from agent.docking import DockingAgent, DockingConfig
@@ -38,7 +55,8 @@ def _fake_run(tmp_path, failures, checks=True):
     agent = DockingAgent(settings.part(DockingConfig), 0, n_inputs=320, n_actions=6)
     tag = "docking-complex-turns"
     result = {"experiment": "docking", "tag": tag, "settings": settings.model_dump(mode="json"),
-              "selected_trial": 200, "test_set": "dev", "test_seed": None,
+              "selected_trial": 200, "test_set": "dev", "test_seed": None, "seed": 0, "test_trials": 2,
+              "test_successes": 0,
               "test_failures": [{"trial": k, "start": [-2.0, 0.0, 0.0], "end": list(end)} for k, end in enumerate(failures)]}
     (tmp_path / f"{tag}.json").write_text(json.dumps(result))
     if checks:
@@ -57,6 +75,10 @@ def test_a_failure_on_the_line_is_its_own_twin_and_one_off_the_line_is_not(tmp_p
     assert 0.3 < off["cosine"] < 0.98 and 0.3 < off["cosine_fine"] < 0.98  # the parallax shows at both sizes
     assert report["summary"]["failures"] == 2 and report["summary"]["same_winner"] >= 1
     assert report["aliased_probe"]["trials"] == 2 and report["selected_trial"] == 200
+    replay = report["test_replay"]
+    assert replay["failed"]["episodes"] + replay["docked"]["episodes"] == 2 == replay["failed"]["episodes"] \
+        + replay["replayed_successes"]
+    assert sum(replay["failed"]["action_shares"].values()) == pytest.approx(1.0)
     assert json.loads((tmp_path / "docking-complex-turns-aliasing.json").read_text()) == report
 
 
