@@ -15,6 +15,7 @@ are the selected check's) and measures, without training anything:
   (`replayed_successes`, beside the run's own `test_successes`), and which actions the network took
   in the failed and in the docked test episodes (each step's action read off its pose change), with
   the mean |heading| they ended with: does it turn, and where does the heading error come from?
+  Every failed episode's poses and actions are in `failed_traces`;
 * `aliased_probe`: greedy episodes (the beta_a -> infinity limit of the test policy) from
   `probe_trials` aliased starts (DockingEnv start "aliased": 0.04-0.12 m off the line, 0.35-0.90 m
   out, turned towards the landmark), and from the same positions with heading 0 (`straight`): how
@@ -134,15 +135,22 @@ def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray) 
         robot.close()
     out: dict[str, Any] = {"replayed_successes": sum(e.success for e in episodes),
                            "run_test_successes": result.get("test_successes")}
-    for name, chosen in (("failed", [e for e in episodes if not e.success]), ("docked", [e for e in episodes if e.success])):
+    traces = []
+    for name, chosen in (("failed", [(k, e) for k, e in enumerate(episodes) if not e.success]),
+                         ("docked", [(k, e) for k, e in enumerate(episodes) if e.success])):
         counts = dict.fromkeys(ACTION_NAMES[: learner.n_actions], 0)
-        for episode in chosen:
+        for trial, episode in chosen:
             poses = [info["pose"] for info in episode.infos]
-            for before, after in zip(poses, poses[1:]):
-                counts[step_action(before, after, settings.forward_step, settings.side_step)] += 1
+            actions = [step_action(before, after, settings.forward_step, settings.side_step)
+                       for before, after in zip(poses, poses[1:])]
+            for action in actions:
+                counts[action] += 1
+            if name == "failed":
+                traces.append({"trial": trial, "poses": poses, "actions": actions})
         total = max(sum(counts.values()), 1)
         out[name] = {"episodes": len(chosen), "action_shares": {a: n / total for a, n in counts.items()},
-                     "mean_abs_end_heading": float(np.mean([abs(e.infos[-1]["pose"][2]) for e in chosen])) if chosen else None}
+                     "mean_abs_end_heading": float(np.mean([abs(e.infos[-1]["pose"][2]) for _, e in chosen])) if chosen else None}
+    out["failed_traces"] = traces  # every failed episode: its poses (x, y, yaw) and the actions between them
     return out
 
 

@@ -114,7 +114,9 @@ def register(groups) -> None:
             report = run_aliasing(resolve(AliasingProtocol, given))
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from None
-        typer.echo(json.dumps({k: report[k] for k in ("summary", "test_replay", "aliased_probe")}, indent=2))
+        replay = {k: v for k, v in (report["test_replay"] or {}).items() if k != "failed_traces"} or None
+        typer.echo(json.dumps({"summary": report["summary"], "test_replay": replay,
+                               "aliased_probe": report["aliased_probe"]}, indent=2))
         typer.echo(f"  wrote {report['json']}")
 
     from experiments.docking.aliasing import AliasingProtocol

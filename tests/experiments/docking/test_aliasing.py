@@ -79,6 +79,8 @@ def test_a_failure_on_the_line_is_its_own_twin_and_one_off_the_line_is_not(tmp_p
     assert replay["failed"]["episodes"] + replay["docked"]["episodes"] == 2 == replay["failed"]["episodes"] \
         + replay["replayed_successes"]
     assert sum(replay["failed"]["action_shares"].values()) == pytest.approx(1.0)
+    assert [len(t["poses"]) - 1 for t in replay["failed_traces"]] == [len(t["actions"]) for t in replay["failed_traces"]]
+    assert len(replay["failed_traces"]) == replay["failed"]["episodes"]
     assert json.loads((tmp_path / "docking-complex-turns-aliasing.json").read_text()) == report
 
 
