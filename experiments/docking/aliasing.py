@@ -114,7 +114,7 @@ def step_action(before, after, forward_step: float, side_step: float) -> str:
     return ACTION_NAMES[4 if dyaw > 0 else 5]
 
 
-def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray) -> dict[str, Any]:
+def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray, progress=None) -> dict[str, Any]:
     """The run's test with weights W, Q through the in-process path; actions of failed and docked episodes."""
     from experiments.docking.run import test_starts
     from experiments.driver import InProcessRobot, evaluate
@@ -130,7 +130,7 @@ def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray) 
     learner = task.learner
     learner.warmup_left, learner.W, learner.Q = 0, W.copy(), Q.copy()
     try:
-        episodes = evaluate(robot, task, int(result["test_trials"]))
+        episodes = evaluate(robot, task, int(result["test_trials"]), progress=progress)
     finally:
         robot.close()
     out: dict[str, Any] = {"replayed_successes": sum(e.success for e in episodes),
@@ -155,11 +155,10 @@ def replay_test(result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray) 
 
 
 def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
-    from agent.docking import features
+    """Writes <out>/<run tag>-aliasing.json. Progress (stderr): the failures' twins, the replayed test
+    trials and the probe's episodes (success: docked)."""
+    from services.progress import Progress
     from services.tasks.docking.settings import DockingSettings
-    from sim.docking import DockingEnv
-    from sim.docking_config import ACTION_NAMES, DockingWorldConfig
-    from sim.preprocess import INPUT_WIDTH
 
     path = run_json(protocol.run)
     result = json.loads(path.read_text())
@@ -167,8 +166,42 @@ def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
         raise ValueError(f"{path} is not an `experiment docking` result")
     settings = DockingSettings(**result["settings"])
     W, Q = tested_weights(result, path.with_name(f"{result['tag']}-checks.npz"))
-    env = DockingEnv(settings.part(DockingWorldConfig))
     bands = settings.target_color.opencv_bands()
+    replayed = int(result["test_trials"]) if protocol.replay_test else 0
+    shown = Progress(f"docking-aliasing {result['tag']}: twins, aliased probe, test replay",
+                     len(result["test_failures"]) + 2 * protocol.probe_trials + replayed, unit="episodes").start()
+    try:
+        twins, probe = _twins_and_probe(protocol, result, settings, W, Q, bands, shown)
+        shown.update(note="test replay")
+        replay = replay_test(result, settings, W, Q, progress=shown) if protocol.replay_test else None
+        summary = {
+            "failures": len(twins),
+            "mean_cosine": float(np.mean([t["cosine"] for t in twins])) if twins else None,
+            "mean_cosine_fine": float(np.mean([t["cosine_fine"] for t in twins])) if twins else None,
+            "same_winner": sum(t["same_winner"] for t in twins),
+            "same_greedy_action": sum(t["greedy_action"] == t["twin_greedy_action"] for t in twins),
+        }
+        out_dir = Path(protocol.out) if protocol.out is not None else path.parent
+        out_dir.mkdir(parents=True, exist_ok=True)
+        report = {"experiment": "docking-aliasing", "run": str(path), "selected_trial": result["selected_trial"],
+                  "test_set": result.get("test_set"), "test_seed": result.get("test_seed"),
+                  "fine_columns": protocol.fine_columns, "summary": summary, "test_replay": replay,
+                  "aliased_probe": probe, "twins": twins, "json": str(out_dir / f"{result['tag']}-aliasing.json")}
+        Path(report["json"]).write_text(json.dumps(report, indent=2))
+        shown.wrote(report["json"])
+    finally:
+        shown.close()
+    return report
+
+
+def _twins_and_probe(protocol: AliasingProtocol, result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray,
+                     bands, shown) -> tuple[list[dict[str, Any]], dict[str, int]]:
+    from agent.docking import features
+    from sim.docking import DockingEnv
+    from sim.docking_config import ACTION_NAMES, DockingWorldConfig
+    from sim.preprocess import INPUT_WIDTH
+
+    env = DockingEnv(settings.part(DockingWorldConfig))
 
     def view(pose, columns: int = INPUT_WIDTH) -> np.ndarray:
         env._set_pose(*pose)
@@ -180,6 +213,7 @@ def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
 
     try:
         env.reset(seed=protocol.seed)
+        shown.update(note="twins")
         twins = []
         for failure in result["test_failures"]:
             end = tuple(float(v) for v in failure["end"])
@@ -191,36 +225,24 @@ def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
                           "cosine": float(coarse @ coarse_twin), "cosine_fine": float(fine @ fine_twin),
                           "same_winner": winner == twin_winner,
                           "greedy_action": ACTION_NAMES[action], "twin_greedy_action": ACTION_NAMES[twin_action]})
+            shown.advance()
+        shown.update(note="aliased probe")
         probe = {"trials": protocol.probe_trials, "aliased_successes": 0, "straight_successes": 0}
+        options = {"start": "aliased", **({"difficulty": 1.0} if settings.scenario == "complex" else {})}
         for k in range(protocol.probe_trials):
-            for heading, key in (("aliased", "aliased_successes"), ("straight", "straight_successes")):
-                env.reset(seed=protocol.seed + k, options={"start": "aliased", "difficulty": 1.0} if settings.scenario == "complex"
-                          else {"start": "aliased"})
-                x, y, yaw = env._pose
-                if heading == "straight":
-                    env._set_pose(x, y, 0.0)
+            for straight in (False, True):  # the same start (the same seed), turned or facing straight
+                env.reset(seed=protocol.seed + k, options=options)
+                if straight:
+                    env._set_pose(env._pose[0], env._pose[1], 0.0)
                 obs = env._observe()
                 for _ in range(settings.max_steps):
                     I = network_input(obs, env.roi, settings.input_grey, bands, INPUT_WIDTH)
                     obs, reward, terminated, truncated, _ = env.step(decide(I)[1])
                     if terminated or truncated:
                         break
-                probe[key] += int(terminated and reward > 0)
+                docked = bool(terminated and reward > 0)
+                probe["straight_successes" if straight else "aliased_successes"] += int(docked)
+                shown.advance(success=docked)
     finally:
         env.close()
-    summary = {
-        "failures": len(twins),
-        "mean_cosine": float(np.mean([t["cosine"] for t in twins])) if twins else None,
-        "mean_cosine_fine": float(np.mean([t["cosine_fine"] for t in twins])) if twins else None,
-        "same_winner": sum(t["same_winner"] for t in twins),
-        "same_greedy_action": sum(t["greedy_action"] == t["twin_greedy_action"] for t in twins),
-    }
-    replay = replay_test(result, settings, W, Q) if protocol.replay_test else None
-    out_dir = Path(protocol.out) if protocol.out is not None else path.parent
-    out_dir.mkdir(parents=True, exist_ok=True)
-    report = {"experiment": "docking-aliasing", "run": str(path), "selected_trial": result["selected_trial"],
-              "test_set": result.get("test_set"), "test_seed": result.get("test_seed"),
-              "fine_columns": protocol.fine_columns, "summary": summary, "test_replay": replay, "aliased_probe": probe, "twins": twins,
-              "json": str(out_dir / f"{result['tag']}-aliasing.json")}
-    Path(report["json"]).write_text(json.dumps(report, indent=2))
-    return report
+    return twins, probe

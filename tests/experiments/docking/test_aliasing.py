@@ -66,9 +66,12 @@ def _fake_run(tmp_path, failures, checks=True):
     return agent
 
 
-def test_a_failure_on_the_line_is_its_own_twin_and_one_off_the_line_is_not(tmp_path):
+def test_a_failure_on_the_line_is_its_own_twin_and_one_off_the_line_is_not(tmp_path, capsys):
     _fake_run(tmp_path, [(-0.45, 0.0, 0.0), (-0.48, 0.10, -0.2)])
     report = run_aliasing(AliasingProtocol(run=tmp_path, probe_trials=2))
+    lines = capsys.readouterr().err.splitlines()  # progress: 2 twins + 2 x 2 probe episodes + 2 replayed
+    assert lines[-2].startswith("docking-aliasing docking-complex-turns: twins, aliased probe, test replay: 8/8 episodes")
+    assert lines[-1] == f"  wrote {tmp_path / 'docking-complex-turns-aliasing.json'}"
     same, off = report["twins"]
     assert same["twin"] == same["end"] and same["cosine"] == pytest.approx(1.0) and same["same_winner"]
     assert same["greedy_action"] == same["twin_greedy_action"]
