@@ -55,7 +55,7 @@ MIN_SATURATION = int(round(0.65 * 255))
 MIN_VALUE = int(round(0.55 * 255))
 
 
-def _check_frame(frame: np.ndarray, roi: Roi = ROI) -> None:
+def _check_frame(frame: np.ndarray, roi: Roi = ROI, columns: int = INPUT_WIDTH) -> None:
     if not isinstance(frame, np.ndarray):
         raise ValueError(f"frame must be a numpy array, got {type(frame).__name__}")
     if frame.dtype != np.uint8:
@@ -63,10 +63,10 @@ def _check_frame(frame: np.ndarray, roi: Roi = ROI) -> None:
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
     top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
-    if bottom - top < INPUT_HEIGHT or right - left < INPUT_WIDTH:
+    if bottom - top < INPUT_HEIGHT or right - left < columns:
         raise ValueError(
             f"frame {frame.shape[1]}x{frame.shape[0]} is too small: its ROI must be at least "
-            f"{INPUT_WIDTH}x{INPUT_HEIGHT} pixels"
+            f"{columns}x{INPUT_HEIGHT} pixels"
         )
 
 
@@ -159,13 +159,18 @@ LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601, as cv2.COLOR_RG
 
 
 def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask", color: HsvRange | None = None,
-                  *, bands: Bands | None = None) -> np.ndarray:
+                  *, bands: Bands | None = None, columns: int = INPUT_WIDTH) -> np.ndarray:
     """Camera frame (H, W, 3) uint8 RGB -> network input I, (320,) float32 in [0, 1].
 
     grey "mask": a cell's share of target-colour pixels; "luminance": the luma of the thresholded
     colour crop, downsized (see the module docstring). `color`: the target colour (default red);
-    `bands`: the same as OpenCV bounds, computed once by a caller that preprocesses many frames."""
-    _check_frame(frame, roi)
+    `bands`: the same as OpenCV bounds, computed once by a caller that preprocesses many frames.
+    `columns`: the input's width (the task's is 32; a diagnosis may ask what a finer input shows),
+    giving (10 x columns,)."""
+    columns = int(columns)
+    if columns < 1:
+        raise ValueError(f"columns must be >= 1, got {columns}")
+    _check_frame(frame, roi, columns)
     if grey not in GREY_MODES:
         raise ValueError(f"grey must be one of {GREY_MODES}, got {grey!r}")
     top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
@@ -173,10 +178,10 @@ def docking_input(frame: np.ndarray, roi: Roi = ROI, grey: str = "mask", color: 
     mask = table_mask(crop, _bands(color) if bands is None else bands)
     if grey == "luminance":
         kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)  # colour-thresholded
-        small = cv2.resize(kept, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)  # downsized
-        return ((small @ LUMA) / np.float32(255.0)).astype(np.float32).reshape(INPUT_SIZE)  # grey
-    small = cv2.resize(mask, (INPUT_WIDTH, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
-    return (small.astype(np.float32) / np.float32(255.0)).reshape(INPUT_SIZE)
+        small = cv2.resize(kept, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)  # downsized
+        return ((small @ LUMA) / np.float32(255.0)).astype(np.float32).reshape(-1)  # grey
+    small = cv2.resize(mask, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA)
+    return (small.astype(np.float32) / np.float32(255.0)).reshape(-1)
 
 
 def roi_overlay(frame: np.ndarray, dash: int = 3, roi: Roi = ROI) -> np.ndarray:

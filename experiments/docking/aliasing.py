@@ -80,22 +80,15 @@ def twin_pose(x: float, y: float, yaw: float) -> tuple[float, float, float]:
 
 
 def network_input(frame: np.ndarray, roi, grey: str, bands, columns: int) -> np.ndarray:
-    """The task's preprocessing (sim.preprocess.docking_input) at `columns` columns, normalised as the learner does."""
-    import cv2
+    """The task's preprocessing (sim.preprocess.docking_input) at `columns` columns."""
+    from sim.preprocess import docking_input
 
-    from sim.preprocess import INPUT_HEIGHT, LUMA, roi_box, table_mask
+    return docking_input(frame, roi, grey, bands=bands, columns=columns).astype(np.float64)
 
-    top, bottom, left, right = roi_box(frame.shape[0], frame.shape[1], roi)
-    crop = frame[top:bottom, left:right]
-    mask = table_mask(crop, bands)
-    if grey == "luminance":
-        kept = np.where(mask[..., None] > 0, crop, 0).astype(np.float32)
-        small = cv2.resize(kept, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA) @ LUMA / 255.0
-    else:
-        small = cv2.resize(mask, (columns, INPUT_HEIGHT), interpolation=cv2.INTER_AREA) / 255.0
-    I = np.asarray(small, np.float64).reshape(-1)
-    norm = float(np.linalg.norm(I))
-    return I / norm if norm > 0 else I
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    norms = float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(a @ b / norms) if norms > 0 else 0.0
 
 
 def step_action(before, after, forward_step: float, side_step: float) -> str:
@@ -207,7 +200,10 @@ def _twins_and_probe(protocol: AliasingProtocol, result: dict[str, Any], setting
         env._set_pose(*pose)
         return network_input(env._observe(), env.roi, settings.input_grey, bands, columns)
 
-    def decide(I: np.ndarray) -> tuple[int, int]:
+    def decide(I: np.ndarray) -> tuple[int, int]:  # as the learner does (DockingAgent._check_obs, Eq. 3.2)
+        norm = float(np.linalg.norm(I))
+        if settings.normalize_input and norm > 0:
+            I = I / norm
         s = features(W, I, settings.beta_s)
         return int(np.argmax(s)), int(np.argmax(Q @ s))
 
@@ -222,7 +218,7 @@ def _twins_and_probe(protocol: AliasingProtocol, result: dict[str, Any], setting
             fine, fine_twin = view(end, protocol.fine_columns), view(twin, protocol.fine_columns)
             (winner, action), (twin_winner, twin_action) = decide(coarse), decide(coarse_twin)
             twins.append({"trial": failure["trial"], "end": list(end), "twin": list(twin),
-                          "cosine": float(coarse @ coarse_twin), "cosine_fine": float(fine @ fine_twin),
+                          "cosine": cosine(coarse, coarse_twin), "cosine_fine": cosine(fine, fine_twin),
                           "same_winner": winner == twin_winner,
                           "greedy_action": ACTION_NAMES[action], "twin_greedy_action": ACTION_NAMES[twin_action]})
             shown.advance()

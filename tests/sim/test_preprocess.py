@@ -45,6 +45,20 @@ def test_red_block_maps_to_its_cells_and_resolution_does_not_matter():
         np.testing.assert_allclose(image, expected, atol=1e-6)
 
 
+def test_a_finer_input_averages_back_to_the_task_input():
+    """columns=64: each of the task's 32 cells is the mean of the two finer cells it covers (area
+    averaging), so the finer input holds the same red and only resolves it more finely."""
+    frame = _frame()
+    top, _, _, _ = roi_box(120, 160)
+    frame[top + 10:top + 40, 47:83] = LANDMARK_RED  # edges inside cells, so both inputs have grey levels
+    coarse = docking_input(frame).reshape(INPUT_HEIGHT, INPUT_WIDTH)
+    fine = docking_input(frame, columns=64).reshape(INPUT_HEIGHT, 64)
+    assert fine.dtype == np.float32 and not np.array_equal(np.repeat(coarse, 2, axis=1), fine)
+    np.testing.assert_allclose(fine.reshape(INPUT_HEIGHT, 32, 2).mean(axis=2), coarse, atol=1e-6)
+    with pytest.raises(ValueError, match="too small"):
+        docking_input(frame, columns=200)  # wider than the frame's 160 ROI columns
+
+
 def test_crop_removes_red_outside_the_region_of_interest():
     frame = _frame()
     top, bottom, _, _ = roi_box(120, 160)
