@@ -6,7 +6,8 @@ reads a finished `enact experiment docking` run (its JSON and `<tag>-checks.npz`
 are the selected check's) and measures, without training anything:
 
 * `twins`: for every failed test trial, its end pose beside its on-line twin: the pose on the line at
-  the same distance whose heading puts the landmark's front sign at the same image column. The two
+  the same distance whose heading puts the landmark at the same image column (within a fifth of an
+  input column: the camera sits ahead of the torso). The two
   views differ only by what being off the line changes, chiefly the two signs' parallax. Per pair:
   the cosine of the two network inputs at the task's 32 columns and at `fine_columns` (does a finer
   input separate them more?), whether the same feature unit wins (beta_s softmax, Eq. 3.2), and the
