@@ -248,7 +248,7 @@ def run_classify_bench(seconds: float = 20.0, threads: int = 4, out: Path = Path
     return result
 
 
-WARMUP_BENCH_SIZES = ((6_500, 36), (7_540, 288), (15_080, 288), (7_540, 576), (20_000, 250), (20_000, 1_024))
+WARMUP_BENCH_SIZES = ((6_500, 36), (7_540, 288), (15_080, 288), (7_540, 576), (8_580, 576), (20_000, 250), (20_000, 1_024))
 
 
 def run_warmup_bench(sizes: tuple[tuple[int, int], ...] = WARMUP_BENCH_SIZES, repeats: int = 3,
