@@ -11,7 +11,8 @@ from pydantic import model_validator
 # runs spherical k-means over them in the agent: both are bounded here. A warm-up episode keeps at
 # most max_steps + 1 views (a simulated look keeps 2). `enact bench warmup` on the 2-core dev VM, beside
 # two experiment runs, all-distinct views (2026-12-25): 6,500 views x 36 units 0.6 s, 7,540 x 288 2.1 s,
-# 7,540 x 576 7.5 s, 20,000 x 250 5.8 s, 20,000 x 1,024 19 s (refused: the product is bounded too).
+# 7,540 x 576 7.5 s, 20,000 x 250 5.8 s, 20,000 x 1,024 19 s (refused: the product is bounded too);
+# the turn-action preset's 8,580 x 576 1.4 s on the restarted VM with nothing else running.
 MAX_WARMUP_VIEWS = 20_000  # 25.6 MB of views at most
 MAX_WARMUP_WORK = 5_000_000  # views x n_features
 
