@@ -191,6 +191,7 @@ def run_aliasing(protocol: AliasingProtocol) -> dict[str, Any]:
 def _twins_and_probe(protocol: AliasingProtocol, result: dict[str, Any], settings, W: np.ndarray, Q: np.ndarray,
                      bands, shown) -> tuple[list[dict[str, Any]], dict[str, int]]:
     from agent.docking import features
+    from services.tasks import get_kind
     from sim.docking import DockingEnv
     from sim.docking_config import ACTION_NAMES, DockingWorldConfig
     from sim.preprocess import INPUT_WIDTH
@@ -201,12 +202,12 @@ def _twins_and_probe(protocol: AliasingProtocol, result: dict[str, Any], setting
         env._set_pose(*pose)
         return network_input(env._observe(), env.roi, settings.input_grey, bands, columns)
 
-    def decide(I: np.ndarray) -> tuple[int, int]:  # as the learner does (DockingAgent._check_obs, Eq. 3.2)
-        norm = float(np.linalg.norm(I))
-        if settings.normalize_input and norm > 0:
-            I = I / norm
-        s = features(W, I, settings.beta_s)
-        return int(np.argmax(s)), int(np.argmax(Q @ s))
+    learner = get_kind("docking").make_agent(settings, protocol.seed).learner  # the task's own learner
+    learner.W, learner.Q = W.copy(), Q.copy()
+
+    def decide(I: np.ndarray) -> tuple[int, int]:
+        """The winning feature unit (Eq. 3.2) and the greedy action, on the input as the learner takes it."""
+        return int(np.argmax(features(learner.W, learner._check_obs(I), settings.beta_s))), learner.greedy_action(I)
 
     try:
         env.reset(seed=protocol.seed)
